@@ -1,0 +1,187 @@
+"""MEAT policy: LeRobot's ACT whose transformer feed-forward sub-layers are sparse MoE layers.
+
+`MEATPolicy` builds ACT's model unchanged, then swaps the FFN of every layer in the stacks named by
+`config.moe_layers` for a `SparseMoE` (and, with `norm_type="rmsnorm"`, every LayerNorm for an RMSNorm).
+ACT's own forward code runs as is; MEAT only adds the router losses, the routing outputs and the
+aux-free bias update.
+"""
+
+from importlib.resources import files
+
+import numpy as np
+import torch
+from huggingface_hub import ModelCard, ModelCardData
+from lerobot.policies.act.modeling_act import ACT, ACTPolicy, get_activation_fn
+from torch import Tensor, nn
+
+from lerobot_meat.configuration_meat import MEATConfig
+from lerobot_meat.moe import FeedForward, RoutingDecision, SparseMoE
+from lerobot_meat.routing.metrics import balance_metrics
+
+# Stacks whose tokens end with the action chunk, so `action_is_pad` marks their trailing tokens.
+_STACKS_ENDING_WITH_ACTIONS = ("vae_encoder", "decoder")
+PAPER_URL = "https://doi.org/10.1016/j.robot.2026.105616"
+
+
+def _identity(x: Tensor) -> Tensor:
+    return x
+
+
+def _transformer_stacks(model: ACT) -> dict[str, nn.Module]:
+    stacks = {"encoder": model.encoder, "decoder": model.decoder}
+    if model.config.use_vae:
+        stacks["vae_encoder"] = model.vae_encoder
+    return stacks
+
+
+def install_moe_layers(model: ACT, config: MEATConfig) -> None:
+    """Replace the FFN of every layer in `config.moe_layers` by a `SparseMoE`, in place.
+
+    ACT computes its FFN inline as `linear2(dropout(activation(linear1(x))))`. The MoE block takes the
+    `linear1` slot and the other three become identities, so ACT's layer forward is reused unchanged.
+    With `n_shared_experts=1` ACT's original FFN (its weights and init) is kept as the shared expert.
+    """
+    activation = get_activation_fn(config.feedforward_activation)
+    stacks = _transformer_stacks(model)
+    for stack_name in config.moe_layers:
+        for layer_index, layer in enumerate(stacks[stack_name].layers):
+            shared = (
+                FeedForward(layer.linear1, layer.activation, layer.dropout, layer.linear2)
+                if config.n_shared_experts
+                else None
+            )
+            experts = [
+                FeedForward.new(config.dim_model, config.dim_feedforward, config.dropout, activation)
+                for _ in range(config.n_experts)
+            ]
+            moe = SparseMoE(experts, config.dim_model, config.top_k, shared, stack_name, layer_index)
+            if stack_name in ("encoder", "decoder"):
+                # ACT Xavier-initializes these two stacks (ACT._reset_parameters); match it for new weights.
+                for name, param in moe.named_parameters():
+                    if param.dim() > 1 and not name.startswith("shared_expert."):
+                        nn.init.xavier_uniform_(param)
+            layer.linear1 = moe
+            layer.activation = _identity
+            layer.dropout = nn.Identity()
+            layer.linear2 = nn.Identity()
+
+
+def replace_layer_norms_with_rms_norms(module: nn.Module) -> None:
+    """Swap every `nn.LayerNorm` below `module` for an `nn.RMSNorm` of the same shape and eps, in place."""
+    for name, child in module.named_children():
+        if isinstance(child, nn.LayerNorm):
+            setattr(module, name, nn.RMSNorm(child.normalized_shape, eps=child.eps))
+        else:
+            replace_layer_norms_with_rms_norms(child)
+
+
+class MEATPolicy(ACTPolicy):
+    """Mixture-of-Experts Action Chunking Transformer (MEAT) policy.
+
+    Trains, evaluates, saves and loads exactly like `ACTPolicy`; `forward` adds the load-balancing loss and
+    routing health figures, `update` (called by `lerobot-train` after each optimizer step) applies the
+    auxiliary-loss-free bias update.
+    """
+
+    config_class = MEATConfig
+    name = "meat"
+
+    def __init__(self, config: MEATConfig, **kwargs):
+        super().__init__(config, **kwargs)
+        if config.norm_type == "rmsnorm":
+            for stack in _transformer_stacks(self.model).values():
+                replace_layer_norms_with_rms_norms(stack)
+        install_moe_layers(self.model, config)
+
+    def moe_modules(self) -> list[SparseMoE]:
+        """Every `SparseMoE` of the model, in stack order (VAE encoder, encoder, decoder), then layer order."""
+        return [module for module in self.modules() if isinstance(module, SparseMoE)]
+
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        """ACT's loss + `router_aux_loss_coef` * mean load-balancing loss (when `load_balancing="aux_loss"`).
+
+        The returned dict adds `router_aux_loss` and, over MoE layers, the mean and worst normalized entropy
+        of expert usage and the fewest effective experts (1 = collapsed onto one expert, N = uniform).
+        """
+        moes = self.moe_modules()
+        action_is_pad = batch.get("action_is_pad")
+        for moe in moes:
+            moe.last_routing = None  # the VAE encoder does not run outside training
+            if moe.stack in _STACKS_ENDING_WITH_ACTIONS:
+                moe.trailing_pad_mask = action_is_pad
+        try:
+            loss, loss_dict = super().forward(batch)
+        finally:
+            for moe in moes:
+                moe.trailing_pad_mask = None
+
+        decisions = [moe.last_routing for moe in moes if moe.last_routing is not None]
+        if not decisions:  # e.g. only the VAE encoder is MoE and it did not run (eval mode)
+            return loss, loss_dict
+        aux_loss = torch.stack([decision.load_balancing_loss() for decision in decisions]).mean()
+        if self.config.load_balancing == "aux_loss":
+            loss = loss + self.config.router_aux_loss_coef * aux_loss
+        loss_dict["router_aux_loss"] = aux_loss.item()
+        loss_dict.update(routing_health(decisions))
+        return loss, loss_dict
+
+    def update(self) -> None:
+        """Aux-free balancing: move each MoE layer's expert bias toward balance after an optimizer step."""
+        if self.config.load_balancing != "aux_free":
+            return
+        for moe in self.moe_modules():
+            moe.update_expert_bias(self.config.aux_free_bias_update_rate)
+
+    def generate_model_card(
+        self, dataset_repo_id: str, model_type: str, license: str | None, tags: list[str] | None
+    ) -> ModelCard:
+        """A model card that says what MEAT is, its MoE settings and parameter counts, and cites the paper."""
+        card_data = ModelCardData(
+            license=license or "apache-2.0",
+            library_name="lerobot",
+            pipeline_tag="robotics",
+            tags=sorted(set(tags or []) | {"robotics", "lerobot", model_type, "mixture-of-experts", "act"}),
+            model_name=model_type,
+            datasets=dataset_repo_id,
+        )
+        counts = parameter_counts(self)
+        template = files("lerobot_meat").joinpath("templates/meat_modelcard_template.md").read_text("utf-8")
+        card = ModelCard.from_template(
+            card_data,
+            template_str=template,
+            paper_url=PAPER_URL,
+            n_experts=self.config.n_experts,
+            top_k=self.config.top_k,
+            n_shared_experts=self.config.n_shared_experts,
+            moe_layers=", ".join(self.config.moe_layers),
+            load_balancing=self.config.load_balancing,
+            router_aux_loss_coef=self.config.router_aux_loss_coef,
+            norm_type=self.config.norm_type,
+            total_params_m=f"{counts['total'] / 1e6:.1f}",
+            active_params_m=f"{counts['active_per_token'] / 1e6:.1f}",
+        )
+        card.validate()
+        return card
+
+
+def routing_health(decisions: list[RoutingDecision]) -> dict[str, float]:
+    """Cheap per-step routing figures over MoE layers, for the training log."""
+    usage = torch.stack([decision.tokens_per_expert for decision in decisions]).cpu().numpy()
+    per_layer = [balance_metrics(layer_usage) for layer_usage in usage]
+    entropy = np.array([metrics["normalized_entropy"] for metrics in per_layer])
+    effective = np.array([metrics["effective_experts"] for metrics in per_layer])
+    return {
+        "routing_entropy_mean": float(entropy.mean()),
+        "routing_entropy_min": float(entropy.min()),
+        "routing_effective_experts_min": float(effective.min()),
+    }
+
+
+def parameter_counts(policy: MEATPolicy) -> dict[str, int]:
+    """Total parameters and the parameters one token touches (every routed expert it skips is excluded)."""
+    total = sum(param.numel() for param in policy.parameters())
+    inactive = 0
+    for moe in policy.moe_modules():
+        per_expert = sum(param.numel() for param in moe.experts[0].parameters())
+        inactive += (moe.n_experts - moe.top_k) * per_expert
+    return {"total": total, "active_per_token": total - inactive}

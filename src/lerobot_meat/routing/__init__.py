@@ -1,0 +1,1 @@
+"""Routing statistics of MEAT's MoE layers (paper Appendix A)."""
