@@ -1,0 +1,65 @@
+"""Small real artifacts the tests share: a tiny LeRobotDataset on disk and tiny MEAT configs."""
+
+from pathlib import Path
+
+import numpy as np
+from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_meat import MEATConfig
+
+STATE_DIM = 14
+IMAGE_SHAPE = (24, 32, 3)  # (H, W, C) as LeRobot stores images
+TINY_DIMS = dict(
+    dim_model=32,
+    n_heads=2,
+    dim_feedforward=64,
+    n_encoder_layers=1,
+    n_decoder_layers=1,
+    n_vae_encoder_layers=1,
+    latent_dim=8,
+    chunk_size=10,
+    n_action_steps=10,
+    vision_backbone="resnet18",
+    pretrained_backbone_weights=None,
+)
+# The same values as lerobot-train flags.
+TINY_POLICY_FLAGS = [f"--policy.{key}={'null' if value is None else value}" for key, value in TINY_DIMS.items()]
+
+
+def write_tiny_dataset(root: Path, n_episodes: int = 2, episode_length: int = 20, seed: int = 0) -> Path:
+    """A real LeRobotDataset (images in parquet, no video) with one top camera and 14-d state/action."""
+    rng = np.random.default_rng(seed)
+    features = {
+        "observation.images.top": {"dtype": "image", "shape": IMAGE_SHAPE, "names": ["height", "width", "channels"]},
+        "observation.state": {"dtype": "float32", "shape": (STATE_DIM,), "names": None},
+        "action": {"dtype": "float32", "shape": (STATE_DIM,), "names": None},
+    }
+    dataset = LeRobotDataset.create(repo_id="local/tiny", fps=50, features=features, root=root, use_videos=False)
+    for _ in range(n_episodes):
+        for _ in range(episode_length):
+            dataset.add_frame(
+                {
+                    "observation.images.top": rng.integers(0, 256, IMAGE_SHAPE, dtype=np.uint8),
+                    "observation.state": rng.standard_normal(STATE_DIM).astype(np.float32),
+                    "action": rng.standard_normal(STATE_DIM).astype(np.float32),
+                    "task": "transfer the cube",
+                }
+            )
+        dataset.save_episode()
+    dataset.finalize()
+    return root
+
+
+def tiny_config(**overrides) -> MEATConfig:
+    """A tiny MEAT config with one camera and 14-d state, for in-process tests."""
+    values = {**TINY_DIMS, **overrides}
+    return MEATConfig(
+        input_features={
+            "observation.images.top": PolicyFeature(FeatureType.VISUAL, (3, IMAGE_SHAPE[0], IMAGE_SHAPE[1])),
+            "observation.state": PolicyFeature(FeatureType.STATE, (STATE_DIM,)),
+        },
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (STATE_DIM,))},
+        device="cpu",
+        **values,
+    )
