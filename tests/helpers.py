@@ -24,18 +24,26 @@ TINY_DIMS = dict(
     pretrained_backbone_weights=None,
 )
 # The same values as lerobot-train flags.
-TINY_POLICY_FLAGS = [f"--policy.{key}={'null' if value is None else value}" for key, value in TINY_DIMS.items()]
+TINY_POLICY_FLAGS = [
+    f"--policy.{key}={'null' if value is None else value}" for key, value in TINY_DIMS.items()
+]
 
 
 def write_tiny_dataset(root: Path, n_episodes: int = 2, episode_length: int = 20, seed: int = 0) -> Path:
     """A real LeRobotDataset (images in parquet, no video) with one top camera and 14-d state/action."""
     rng = np.random.default_rng(seed)
     features = {
-        "observation.images.top": {"dtype": "image", "shape": IMAGE_SHAPE, "names": ["height", "width", "channels"]},
+        "observation.images.top": {
+            "dtype": "image",
+            "shape": IMAGE_SHAPE,
+            "names": ["height", "width", "channels"],
+        },
         "observation.state": {"dtype": "float32", "shape": (STATE_DIM,), "names": None},
         "action": {"dtype": "float32", "shape": (STATE_DIM,), "names": None},
     }
-    dataset = LeRobotDataset.create(repo_id="local/tiny", fps=50, features=features, root=root, use_videos=False)
+    dataset = LeRobotDataset.create(
+        repo_id="local/tiny", fps=50, features=features, root=root, use_videos=False
+    )
     for _ in range(n_episodes):
         for _ in range(episode_length):
             dataset.add_frame(

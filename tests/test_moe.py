@@ -81,8 +81,16 @@ def test_expert_without_tokens_still_gets_a_zero_gradient():
 def decision_from(probs: torch.Tensor, top_k: int, token_mask=None) -> RoutingDecision:
     indices = probs.topk(top_k, dim=-1).indices
     gates = probs.gather(-1, indices)
-    return RoutingDecision("decoder", 0, (probs.shape[0], 1), torch.zeros(probs.shape[0], D), probs, indices,
-                           gates / gates.sum(-1, keepdim=True), token_mask)
+    return RoutingDecision(
+        "decoder",
+        0,
+        (probs.shape[0], 1),
+        torch.zeros(probs.shape[0], D),
+        probs,
+        indices,
+        gates / gates.sum(-1, keepdim=True),
+        token_mask,
+    )
 
 
 def test_load_balancing_loss_matches_hand_computation():

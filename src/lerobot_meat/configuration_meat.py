@@ -57,9 +57,7 @@ class MEATConfig(ACTConfig):
         if self.n_experts < 1:
             raise ValueError(f"`n_experts` must be >= 1. Got {self.n_experts}.")
         if not 1 <= self.top_k <= self.n_experts:
-            raise ValueError(
-                f"`top_k` must be in [1, n_experts={self.n_experts}]. Got top_k={self.top_k}."
-            )
+            raise ValueError(f"`top_k` must be in [1, n_experts={self.n_experts}]. Got top_k={self.top_k}.")
         if self.n_shared_experts not in (0, 1):
             raise ValueError(f"`n_shared_experts` must be 0 or 1. Got {self.n_shared_experts}.")
         if isinstance(self.moe_layers, str):
@@ -75,7 +73,9 @@ class MEATConfig(ACTConfig):
         if len(set(self.moe_layers)) != len(self.moe_layers):
             raise ValueError(f"`moe_layers` lists a stack twice: {self.moe_layers}.")
         if "vae_encoder" in self.moe_layers and not self.use_vae:
-            raise ValueError("`moe_layers` contains 'vae_encoder' but `use_vae` is False: there is no VAE encoder.")
+            raise ValueError(
+                "`moe_layers` contains 'vae_encoder' but `use_vae` is False: there is no VAE encoder."
+            )
         if self.load_balancing not in LOAD_BALANCING_MODES:
             raise ValueError(
                 f"`load_balancing` must be one of {list(LOAD_BALANCING_MODES)}. Got {self.load_balancing!r}."

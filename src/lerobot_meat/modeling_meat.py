@@ -94,7 +94,7 @@ class MEATPolicy(ACTPolicy):
         install_moe_layers(self.model, config)
 
     def moe_modules(self) -> list[SparseMoE]:
-        """Every `SparseMoE` of the model, in stack order (VAE encoder, encoder, decoder), then layer order."""
+        """Every `SparseMoE` of the model: VAE encoder, encoder, then decoder layers, in layer order."""
         return [module for module in self.modules() if isinstance(module, SparseMoE)]
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:

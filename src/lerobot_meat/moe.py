@@ -71,7 +71,7 @@ class RoutingDecision:
 
 
 class FeedForward(nn.Module):
-    """ACT's transformer feed-forward block: linear2(dropout(activation(linear1(x)))), (..., D) -> (..., D)."""
+    """ACT's feed-forward block linear2(dropout(activation(linear1(x)))), (..., D) -> (..., D)."""
 
     def __init__(self, linear1: nn.Linear, activation, dropout: nn.Module, linear2: nn.Linear):
         super().__init__()

@@ -20,7 +20,9 @@ def balance_metrics(usage) -> dict[str, float]:
     """
     u = np.asarray(usage, dtype=np.float64).ravel()
     if u.size == 0 or np.any(u < 0) or u.sum() <= 0:
-        raise ValueError(f"usage must be a non-empty vector of non-negative values with a positive sum, got {u}")
+        raise ValueError(
+            f"usage must be a non-empty vector of non-negative values with a positive sum, got {u}"
+        )
     u = u / u.sum()
     n = u.size
     entropy = float(-(u * np.log(u + EPS)).sum())

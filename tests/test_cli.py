@@ -1,0 +1,149 @@
+"""LeRobot's own CLIs on MEAT, as subprocesses: lerobot-train (+ resume), lerobot-eval, torchrun DDP."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from helpers import TINY_POLICY_FLAGS, tiny_config, write_tiny_dataset
+from lerobot_meat import MEATPolicy, make_meat_pre_post_processors
+
+pytestmark = pytest.mark.slow
+BIN = Path(sys.executable).parent
+RATE = 0.01
+
+
+def run(cmd: list[str], cwd: Path, timeout: int = 600) -> str:
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    result = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+    output = result.stdout + result.stderr
+    assert result.returncode == 0, f"{' '.join(cmd)} failed:\n{output[-4000:]}"
+    return output
+
+
+def train_flags(dataset: Path, output_dir: Path, steps: int, batch_size: int = 2) -> list[str]:
+    return [
+        "--dataset.repo_id=local/tiny",
+        f"--dataset.root={dataset}",
+        f"--output_dir={output_dir}",
+        f"--steps={steps}",
+        f"--save_freq={steps}",
+        "--log_freq=1",
+        f"--batch_size={batch_size}",
+        "--num_workers=0",
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+        "--wandb.enable=false",
+    ]
+
+
+def expert_biases(checkpoint: Path) -> dict[str, torch.Tensor]:
+    weights = load_file(checkpoint / "pretrained_model" / "model.safetensors")
+    return {name: value for name, value in weights.items() if name.endswith("expert_bias")}
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory) -> Path:
+    return write_tiny_dataset(tmp_path_factory.mktemp("data") / "tiny")
+
+
+@pytest.fixture(scope="module")
+def trained_run(dataset, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("train") / "run"
+    flags = [
+        "--policy.type=meat",
+        *TINY_POLICY_FLAGS,
+        "--policy.load_balancing=aux_free",
+        f"--policy.aux_free_bias_update_rate={RATE}",
+    ]
+    run([str(BIN / "lerobot-train"), *flags, *train_flags(dataset, out, steps=10)], cwd=out.parent)
+    return out
+
+
+def test_lerobot_train_saves_a_meat_checkpoint(trained_run):
+    checkpoint = trained_run / "checkpoints" / "000010"
+    config = json.loads((checkpoint / "pretrained_model" / "config.json").read_text())
+    assert config["type"] == "meat" and config["load_balancing"] == "aux_free"
+    biases = expert_biases(checkpoint)
+    assert len(biases) == 3  # one MoE layer in each of the three tiny stacks
+    # Ten sign updates of +-RATE (or 0) each: the bias is a multiple of RATE within [-10 RATE, 10 RATE].
+    for bias in biases.values():
+        assert bias.abs().max() <= 10 * RATE + 1e-6
+        torch.testing.assert_close(bias / RATE, (bias / RATE).round(), atol=1e-4, rtol=0)
+
+
+def test_resume_restores_the_aux_free_bias(trained_run):
+    before = expert_biases(trained_run / "checkpoints" / "000010")
+    # If resume started from a zero bias, two more steps could not leave it further than 2 RATE from zero.
+    assert max(b.abs().max() for b in before.values()) > 4 * RATE, "the run did not move the bias far enough"
+    config_path = trained_run / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
+    run(
+        [
+            str(BIN / "lerobot-train"),
+            f"--config_path={config_path}",
+            "--resume=true",
+            "--steps=12",
+            "--save_freq=12",
+        ],
+        cwd=trained_run.parent,
+    )
+    after = expert_biases(trained_run / "checkpoints" / "000012")
+    for name, bias in after.items():
+        assert (bias - before[name]).abs().max() <= 2 * RATE + 1e-6, name
+
+
+def test_lerobot_eval_runs_a_checkpoint_in_gym_aloha(trained_run, tmp_path):
+    checkpoint = trained_run / "checkpoints" / "000010" / "pretrained_model"
+    run(
+        [
+            str(BIN / "lerobot-eval"),
+            f"--policy.path={checkpoint}",
+            "--env.type=aloha",
+            "--env.task=AlohaTransferCube-v0",
+            "--env.episode_length=12",
+            "--eval.n_episodes=1",
+            "--eval.batch_size=1",
+            "--policy.device=cpu",
+            f"--output_dir={tmp_path / 'eval'}",
+        ],
+        cwd=tmp_path,
+    )
+    info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
+    assert info["overall"]["n_episodes"] == 1
+    assert len(info["per_task"][0]["metrics"]["max_rewards"]) == 1
+
+
+def test_torchrun_ddp_trains_with_an_expert_that_gets_no_token(dataset, tmp_path):
+    """Two gloo processes through LeRobot's Accelerator; expert 3 is never chosen, yet DDP does not fail."""
+    policy = MEATPolicy(tiny_config(load_balancing="none"))
+    for moe in policy.moe_modules():
+        moe.expert_bias[3] = -1e4  # selection only: expert 3 never makes any token's top-2
+    start = tmp_path / "start"
+    policy.save_pretrained(start)
+    for processor in make_meat_pre_post_processors(policy.config, dataset_stats=None):
+        processor.save_pretrained(start)
+
+    out = tmp_path / "ddp"
+    log = run(
+        [
+            str(BIN / "torchrun"),
+            "--nproc_per_node=2",
+            "--master_port=29533",
+            str(BIN / "lerobot-train"),
+            f"--policy.path={start}",
+            *train_flags(dataset, out, steps=3),
+        ],
+        cwd=tmp_path,
+    )
+    assert "Effective batch size: 2 x 2 = 4" in log
+    weights = load_file(out / "checkpoints" / "000003" / "pretrained_model" / "model.safetensors")
+    started = policy.state_dict()
+    unused = [name for name in weights if ".experts.3." in name]
+    used = [name for name in weights if ".experts.0." in name]
+    assert unused and all(torch.equal(weights[name], started[name]) for name in unused)
+    assert any(not torch.equal(weights[name], started[name]) for name in used)

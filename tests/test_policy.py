@@ -1,0 +1,213 @@
+"""MEATPolicy: losses, routing outputs, norms, save/load, Hub pull from a cache and the pushed model card."""
+
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+from lerobot.policies.act.modeling_act import ACTPolicy
+from torch import nn
+
+from helpers import IMAGE_SHAPE, STATE_DIM, tiny_config
+from lerobot_meat import MEATPolicy, SparseMoE, make_meat_pre_post_processors
+
+
+def training_batch(batch_size=3, chunk=10, n_padded=4, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    action_is_pad = torch.zeros(batch_size, chunk, dtype=torch.bool)
+    action_is_pad[0, chunk - n_padded :] = True
+    return {
+        "observation.images.top": torch.rand(batch_size, 3, IMAGE_SHAPE[0], IMAGE_SHAPE[1], generator=g),
+        "observation.state": torch.randn(batch_size, STATE_DIM, generator=g),
+        "action": torch.randn(batch_size, chunk, STATE_DIM, generator=g),
+        "action_is_pad": action_is_pad,
+    }
+
+
+def observation(seed=1):
+    batch = training_batch(batch_size=1, seed=seed)
+    return {k: batch[k] for k in ("observation.images.top", "observation.state")}
+
+
+def test_moe_replaces_the_ffn_of_every_requested_stack():
+    policy = MEATPolicy(
+        tiny_config(n_encoder_layers=2, n_decoder_layers=3, moe_layers=["encoder", "decoder"])
+    )
+    stacks = [(moe.stack, moe.layer_index) for moe in policy.moe_modules()]
+    assert stacks == [("encoder", 0), ("encoder", 1), ("decoder", 0), ("decoder", 1), ("decoder", 2)]
+    assert not any(isinstance(m, SparseMoE) for m in policy.model.vae_encoder.modules())
+
+
+def test_forward_adds_the_weighted_aux_loss_and_routing_health():
+    batch = training_batch()
+    losses = {}
+    for mode in ("aux_loss", "none"):
+        torch.manual_seed(0)
+        policy = MEATPolicy(tiny_config(load_balancing=mode, router_aux_loss_coef=0.5, dropout=0.0))
+        policy.train()
+        torch.manual_seed(1)  # same VAE sample in both runs
+        losses[mode] = policy.forward(batch)
+    (loss_aux, info_aux), (loss_none, info_none) = losses["aux_loss"], losses["none"]
+    assert info_aux["router_aux_loss"] == pytest.approx(info_none["router_aux_loss"], rel=1e-5)
+    assert loss_aux.item() == pytest.approx(loss_none.item() + 0.5 * info_aux["router_aux_loss"], rel=1e-5)
+    assert {
+        "l1_loss",
+        "kld_loss",
+        "routing_entropy_mean",
+        "routing_entropy_min",
+        "routing_effective_experts_min",
+    } <= set(info_aux)
+    assert 0 <= info_aux["routing_entropy_min"] <= info_aux["routing_entropy_mean"] <= 1
+    assert 1 <= info_aux["routing_effective_experts_min"] <= 4
+
+
+def test_padded_actions_are_excluded_from_vae_encoder_and_decoder_routing():
+    policy = MEATPolicy(tiny_config())
+    policy.train()
+    batch = training_batch(n_padded=4)
+    policy.forward(batch)
+    for moe in policy.moe_modules():
+        decision = moe.last_routing
+        seq_len, batch_size = decision.sequence_shape
+        if moe.stack == "encoder":
+            assert decision.token_mask is None
+            continue
+        mask = decision.token_mask.view(seq_len, batch_size)
+        assert mask[-10:].T.tolist() == (~batch["action_is_pad"]).tolist()
+        assert mask[:-10].all()  # cls / robot-state tokens of the VAE encoder are real
+        assert moe.trailing_pad_mask is None  # cleared after the forward
+
+
+def test_update_moves_the_bias_only_for_aux_free():
+    for mode, should_move in (("aux_free", True), ("aux_loss", False)):
+        policy = MEATPolicy(tiny_config(load_balancing=mode, aux_free_bias_update_rate=0.01))
+        policy.train()
+        policy.forward(training_batch())
+        policy.update()
+        moved = any(torch.count_nonzero(moe.expert_bias) for moe in policy.moe_modules())
+        assert moved == should_move, mode
+
+
+def test_rmsnorm_switches_every_transformer_norm():
+    layer_norm_policy = MEATPolicy(tiny_config())
+    n_norms = sum(isinstance(m, nn.LayerNorm) for m in layer_norm_policy.modules())
+    policy = MEATPolicy(tiny_config(norm_type="rmsnorm"))
+    assert not any(isinstance(m, nn.LayerNorm) for m in policy.modules())
+    assert sum(isinstance(m, nn.RMSNorm) for m in policy.modules()) == n_norms > 0
+    policy.eval()
+    assert policy.predict_action_chunk(observation()).shape == (1, 10, STATE_DIM)
+
+
+def test_meat_processors_are_acts():
+    cfg = tiny_config()
+    pre, post = make_meat_pre_post_processors(cfg, dataset_stats=None)
+    assert [type(step).__name__ for step in pre.steps] == [
+        "RenameObservationsProcessorStep",
+        "AddBatchDimensionProcessorStep",
+        "DeviceProcessorStep",
+        "NormalizerProcessorStep",
+    ]
+    assert [type(step).__name__ for step in post.steps] == [
+        "UnnormalizerProcessorStep",
+        "DeviceProcessorStep",
+    ]
+
+
+def trained_a_little(load_balancing="aux_free") -> MEATPolicy:
+    torch.manual_seed(0)
+    policy = MEATPolicy(tiny_config(load_balancing=load_balancing, aux_free_bias_update_rate=0.05))
+    policy.train()
+    for seed in range(3):
+        policy.forward(training_batch(seed=seed))
+        policy.update()
+    policy.eval()
+    return policy
+
+
+def test_save_and_load_give_identical_actions_and_bias(tmp_path):
+    policy = trained_a_little()
+    policy.save_pretrained(tmp_path)
+    loaded = MEATPolicy.from_pretrained(tmp_path)
+    assert isinstance(loaded, MEATPolicy)
+    for saved, restored in zip(policy.moe_modules(), loaded.moe_modules(), strict=True):
+        assert torch.count_nonzero(saved.expert_bias) > 0
+        torch.testing.assert_close(saved.expert_bias, restored.expert_bias)
+    obs = observation()
+    torch.testing.assert_close(policy.predict_action_chunk(obs), loaded.predict_action_chunk(obs))
+
+
+def write_hub_cache(cache: Path, repo_id: str, files_dir: Path) -> None:
+    """Lay out files as huggingface_hub leaves a downloaded snapshot."""
+    commit = "0123456789abcdef0123456789abcdef01234567"
+    repo_dir = cache / f"models--{repo_id.replace('/', '--')}"
+    (repo_dir / "refs").mkdir(parents=True)
+    (repo_dir / "refs" / "main").write_text(commit)
+    shutil.copytree(files_dir, repo_dir / "snapshots" / commit)
+
+
+def test_pull_by_repo_id_from_an_offline_hub_cache(tmp_path, monkeypatch):
+    policy = trained_a_little()
+    saved = tmp_path / "saved"
+    policy.save_pretrained(saved)
+    pre, post = make_meat_pre_post_processors(policy.config, dataset_stats=None)
+    pre.save_pretrained(saved)
+    post.save_pretrained(saved)
+    cache = tmp_path / "hub"
+    write_hub_cache(cache, "someone/meat-tiny", saved)
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    monkeypatch.setattr("huggingface_hub.constants.HF_HUB_OFFLINE", True)
+    monkeypatch.setattr("huggingface_hub.constants.HF_HUB_CACHE", str(cache))
+
+    from lerobot.policies.factory import make_pre_post_processors
+
+    pulled = MEATPolicy.from_pretrained("someone/meat-tiny", cache_dir=cache)
+    obs = observation()
+    torch.testing.assert_close(pulled.predict_action_chunk(obs), policy.predict_action_chunk(obs))
+    pulled_pre, _ = make_pre_post_processors(pulled.config, pretrained_path="someone/meat-tiny")
+    assert "NormalizerProcessorStep" in [type(step).__name__ for step in pulled_pre.steps]
+    with pytest.raises(Exception):  # noqa: B017 - a repo that is not cached cannot be pulled offline
+        MEATPolicy.from_pretrained("someone/not-cached", cache_dir=cache)
+
+
+def test_push_writes_a_model_card_that_describes_meat(tmp_path, monkeypatch):
+    """Everything up to the network runs for real; HfApi's network calls and card validation are stubbed."""
+    from types import SimpleNamespace
+
+    from huggingface_hub import HfApi, ModelCard
+    from lerobot.configs.default import DatasetConfig
+    from lerobot.configs.train import TrainPipelineConfig
+
+    policy = trained_a_little(load_balancing="aux_loss")
+    policy.config.repo_id = "someone/meat-tiny"
+    uploaded = {}
+
+    def fake_upload_folder(self, *, repo_id, folder_path, **kwargs):
+        uploaded["repo_id"] = repo_id
+        uploaded["files"] = {p.name: p.read_bytes() for p in Path(folder_path).iterdir()}
+        return SimpleNamespace(repo_url=SimpleNamespace(url=f"https://hub/{repo_id}"))
+
+    monkeypatch.setattr(HfApi, "create_repo", lambda self, repo_id, **kw: SimpleNamespace(repo_id=repo_id))
+    monkeypatch.setattr(HfApi, "upload_folder", fake_upload_folder)
+    monkeypatch.setattr(ModelCard, "validate", lambda self, *a, **kw: None)
+    train_cfg = TrainPipelineConfig(
+        dataset=DatasetConfig(repo_id="someone/aloha_scripted"), policy=policy.config
+    )
+    policy.push_model_to_hub(train_cfg)
+
+    assert uploaded["repo_id"] == "someone/meat-tiny"
+    assert {"model.safetensors", "config.json", "train_config.json", "README.md"} <= set(uploaded["files"])
+    card = uploaded["files"]["README.md"].decode()
+    for text in (
+        "Mixture-of-Experts Action Chunking Transformer",
+        "top-2 of 4",
+        "aux_loss",
+        "10.1016/j.robot.2026.105616",
+        "someone/aloha_scripted",
+        "vae_encoder, encoder, decoder",
+    ):
+        assert text in card, text
+    assert "lerobot_policy_meat" in card and "meat" in card.split("---")[1]  # tags in the YAML header
+
+
+def test_is_still_an_act_policy():
+    assert issubclass(MEATPolicy, ACTPolicy)
