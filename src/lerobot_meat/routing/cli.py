@@ -1,0 +1,206 @@
+"""`lerobot-meat-routing`: one command from a MEAT checkpoint to the paper's routing report.
+
+    lerobot-meat-routing --policy.path=outputs/train/meat/checkpoints/last/pretrained_model \\
+        --source=dataset --dataset.repo_id=local/aloha --dataset.root=data/aloha --episodes=5 \\
+        --output-dir=outputs/routing
+
+    lerobot-meat-routing --policy.path=... --compare=<aux-free checkpoint> \\
+        --source=env --env.type=aloha --env.task=AlohaTransferCube-v0 --episodes=10 --output-dir=...
+
+A thin wrapper: loading is `sources.load_policy`, collection `sources.replay_dataset` / `sources.rollout_env`,
+analysis and files `report.write_report` / `report.write_comparison`.
+"""
+
+import argparse
+import math
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+LABELS = {"aux_loss": "MEAT", "aux_free": "Aux-free", "none": "No balancing"}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="lerobot-meat-routing",
+        description="Routing statistics and figures of a MEAT checkpoint (Table 3, Tables 6/7, Figs. 6-10).",
+    )
+    parser.add_argument(
+        "--policy.path",
+        "--policy-path",
+        dest="policy_path",
+        required=True,
+        help="checkpoint dir (.../pretrained_model) or Hub repo id",
+    )
+    parser.add_argument("--compare", default=None, help="a second checkpoint reported side by side (Table 3)")
+    parser.add_argument("--label", default=None, help="name of the first model (default from its balancing)")
+    parser.add_argument("--compare-label", default=None, help="name of the --compare model")
+    parser.add_argument(
+        "--source",
+        choices=("dataset", "env"),
+        default=None,
+        help="replay a LeRobotDataset or roll out in simulation (default: dataset if given)",
+    )
+    parser.add_argument("--dataset.repo_id", dest="dataset_repo_id", default=None)
+    parser.add_argument("--dataset.root", dest="dataset_root", default=None)
+    parser.add_argument(
+        "--dataset.phase_column",
+        dest="phase_column",
+        default=None,
+        help="per-frame phase label column (default: phase_index, phase, ... if present)",
+    )
+    parser.add_argument(
+        "--dataset.phase_names",
+        dest="phase_names",
+        default=None,
+        help="comma-separated names of the phase labels 0, 1, ...",
+    )
+    parser.add_argument(
+        "--env.type",
+        dest="env_type",
+        default="aloha",
+        help="a registered LeRobot env type, e.g. aloha or aloha_fast",
+    )
+    parser.add_argument("--env.task", dest="env_task", default="AlohaTransferCube-v0")
+    parser.add_argument("--env.episode_length", dest="env_episode_length", type=int, default=None)
+    parser.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help="dataset: the first N episodes (default all); env: N rollouts (default 1)",
+    )
+    parser.add_argument(
+        "--max-steps",
+        type=int,
+        default=None,
+        help="steps (frames) per episode at most; for env it sets the episode length",
+    )
+    parser.add_argument("--batch-size", type=int, default=8, help="frames per forward pass in dataset replay")
+    parser.add_argument("--output-dir", default="outputs/routing")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--seed", type=int, default=0, help="env seeds seed, seed+1, ...; reservoir sampling")
+    parser.add_argument("--k", type=int, default=5, help="nearest neighbours for NN agreement / cosine")
+    parser.add_argument(
+        "--layer",
+        default=None,
+        help="layer of the Fig. 10 PCA, e.g. decoder.6 (default: the last decoder layer)",
+    )
+    parser.add_argument(
+        "--hidden-samples",
+        type=int,
+        default=2000,
+        help="tokens per layer whose hidden state is kept for the PCA (reservoir sample)",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    return parser
+
+
+def _label(loaded, requested: str | None, taken: Sequence[str]) -> str:
+    label = requested or LABELS.get(getattr(loaded.policy.config, "load_balancing", ""), "MEAT")
+    while label in taken:
+        label += " (2)"
+    return label
+
+
+def _collect(loaded, args):
+    from lerobot_meat.routing import sources
+
+    if args.source == "dataset":
+        if args.dataset_root is None and args.dataset_repo_id is None:
+            raise SystemExit("--source=dataset needs --dataset.root and/or --dataset.repo_id")
+        repo_id = args.dataset_repo_id or f"local/{Path(args.dataset_root).name}"
+        names = args.phase_names.split(",") if args.phase_names else None
+        return sources.replay_dataset(
+            loaded,
+            repo_id,
+            args.dataset_root,
+            episodes=args.episodes,
+            max_steps=args.max_steps,
+            batch_size=args.batch_size,
+            phase_column=args.phase_column,
+            phase_names=names,
+            hidden_samples=args.hidden_samples,
+            seed=args.seed,
+            progress_bar=not args.no_progress,
+        )
+    return sources.rollout_env(
+        loaded,
+        env_type=args.env_type,
+        task=args.env_task,
+        n_episodes=args.episodes or 1,
+        max_steps=args.max_steps or args.env_episode_length,
+        seed=args.seed,
+        hidden_samples=args.hidden_samples,
+        progress_bar=not args.no_progress,
+    )
+
+
+def _summary_line(label: str, result: dict) -> str:
+    mean = result["mean"]
+
+    def pct(x):
+        return "n/a" if x is None or not math.isfinite(x) else f"{100 * x:.1f}%"
+
+    def pp(x):
+        return "n/a" if x is None or not math.isfinite(x) else f"{100 * x:+.1f} pp"
+
+    def num(x):
+        return "n/a" if x is None or not math.isfinite(x) else f"{x:.3f}"
+
+    return (
+        f"{label:>14}: {result['n_records']} records, {len(result['layers'])} MoE layers | "
+        f"entropy {num(mean['normalized_entropy'])}  eff. experts {num(mean['effective_experts'])}  "
+        f"KL {num(mean['kl_to_uniform'])}  NN agree {pct(mean['nn_agreement'])}  "
+        f"lift {pp(mean['lift'])}  phase NMI {num(mean['phase_nmi'])}  switch {pct(mean['switch_rate'])}"
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    os.environ.setdefault("MUJOCO_GL", "egl")  # gym-aloha renders on CPU only through EGL here
+    if args.source is None:
+        args.source = "dataset" if (args.dataset_root or args.dataset_repo_id) else "env"
+
+    from lerobot.utils.import_utils import register_third_party_plugins
+
+    from lerobot_meat.routing import report, sources
+
+    # As lerobot-eval does: plugins may register policy and env types (e.g. an `aloha_fast` env).
+    register_third_party_plugins()
+    output_dir = Path(args.output_dir)
+    paths = [(args.policy_path, args.label)] + ([(args.compare, args.compare_label)] if args.compare else [])
+    models: dict = {}
+    source_info: dict = {}
+    for path, requested in paths:
+        loaded = sources.load_policy(path, args.device)
+        label = _label(loaded, requested, list(models))
+        recorder, source_info = _collect(loaded, args)
+        records = recorder.records()
+        model_dir = output_dir / report.slug(label) if args.compare else output_dir
+        result = report.write_report(
+            records,
+            model_dir,
+            label=label,
+            source={**source_info, "policy": str(path)},
+            k=args.k,
+            layer=args.layer,
+        )
+        models[label] = (records, result)
+    if args.compare:
+        report.write_comparison(models, output_dir, source_info)
+
+    print(f"\nMEAT routing report ({args.source}) written to {output_dir}/")
+    for label, (_, result) in models.items():
+        print(_summary_line(label, result))
+        excluded = [result["layers"][n]["name"] for n in result["excluded_saturated"]]
+        if excluded:
+            print(
+                f"{'':>16}saturated (Appendix B, left out of the representative table): {', '.join(excluded)}"
+            )
+    print(f"Tables: table3.md, layers.md; figures: fig6/7/8/10_*.png; report: {output_dir / 'report.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

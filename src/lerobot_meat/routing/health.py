@@ -1,0 +1,97 @@
+"""Training-time routing health: warn when a MoE layer's expert usage collapses onto one expert.
+
+`CollapseMonitor.update` takes the effective number of experts of every MoE layer at one training step
+(eq. 14, 1 = everything on one expert, N = uniform) and logs a warning when a layer stays below `threshold`
+for `patience` consecutive steps. It keeps one integer counter per layer and does a few numpy comparisons per
+call, so its cost per step is a few microseconds (measured in docs/routing.md), negligible next to a training
+step.
+"""
+
+import logging
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+logger = logging.getLogger(__name__)
+
+
+def effective_experts_from_counts(counts) -> np.ndarray:
+    """exp(entropy) of each row of top-K counts, vectorized (eq. 14 without the epsilon).
+
+    Args:
+        counts: (L, N) non-negative top-K assignment counts per layer.
+
+    Returns:
+        (L,) effective experts in [1, N]; rows with no token give NaN.
+    """
+    c = np.asarray(counts, dtype=np.float64)
+    total = c.sum(axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = c / total
+        entropy = -np.where(u > 0, u * np.log(np.where(u > 0, u, 1.0)), 0.0).sum(axis=-1)
+    return np.where(total[..., 0] > 0, np.exp(entropy), np.nan)
+
+
+class CollapseMonitor:
+    """Warn (logging.warning) when a layer's effective experts stay < threshold for `patience` steps in a row.
+
+    A layer warns once per collapse; it is re-armed when its effective experts come back to >= threshold.
+
+    Args:
+        threshold: Effective experts below this count as collapsed (1.1: nearly every token on one expert).
+        patience: Consecutive collapsed steps before the warning (M).
+        layer_names: Names for the messages; by default the keys of the first mapping given, or "layer i".
+    """
+
+    def __init__(self, threshold: float = 1.1, patience: int = 100, layer_names: Sequence[str] | None = None):
+        if patience < 1:
+            raise ValueError(f"patience must be >= 1, got {patience}")
+        self.threshold = float(threshold)
+        self.patience = int(patience)
+        self.layer_names = list(layer_names) if layer_names is not None else None
+        self.streak: np.ndarray | None = None  # (L,) consecutive collapsed steps per layer
+        self.warned: np.ndarray | None = None  # (L,) bool, warned during the current collapse
+        self.step = 0
+
+    def update(self, effective_experts: Sequence[float] | Mapping[str, float] | np.ndarray) -> list[str]:
+        """Feed one training step's effective experts per layer; returns the layers that warned now.
+
+        Args:
+            effective_experts: (L,) values in layer order, or a layer name -> value mapping. NaN (a layer
+                that saw no token) neither extends nor breaks a streak.
+        """
+        if isinstance(effective_experts, Mapping):
+            if self.layer_names is None:
+                self.layer_names = [str(k) for k in effective_experts]
+            values = np.fromiter(effective_experts.values(), dtype=np.float64, count=len(effective_experts))
+        else:
+            values = np.asarray(effective_experts, dtype=np.float64).ravel()
+        if self.streak is None or self.streak.shape != values.shape:
+            self.streak = np.zeros(values.shape, dtype=np.int64)
+            self.warned = np.zeros(values.shape, dtype=bool)
+        self.step += 1
+        known = ~np.isnan(values)
+        collapsed = known & (values < self.threshold)
+        recovered = known & ~collapsed
+        self.streak[collapsed] += 1
+        self.streak[recovered] = 0
+        self.warned[recovered] = False
+        fire = collapsed & (self.streak >= self.patience) & ~self.warned
+        if not fire.any():
+            return []
+        self.warned |= fire
+        names = []
+        for i in np.flatnonzero(fire):
+            name = self.layer_names[i] if self.layer_names and i < len(self.layer_names) else f"layer {i}"
+            names.append(name)
+            logger.warning(
+                "MoE routing collapse: %s has had %.3f effective experts (< %.2f) for %d consecutive steps "
+                "(step %d); nearly all tokens go to one expert. Consider load_balancing=aux_loss, a larger "
+                "router_aux_loss_coef or aux_free_bias_update_rate.",
+                name,
+                values[i],
+                self.threshold,
+                self.streak[i],
+                self.step,
+            )
+        return names

@@ -1,0 +1,364 @@
+"""Scripted bimanual ALOHA policies in end-effector space, and the joint trajectories they produce.
+
+The scripts drive gym-aloha's mocap ("end-effector") variants of Transfer Cube and Insertion through
+dm_control, the way ALOHA's scripted datasets were made: each arm follows waypoints for the midpoint between
+its two fingers, and the joint positions the arms actually reach are recorded as a (T, 14) joint-space action
+trajectory to be replayed in gym-aloha's joint-space tasks (see `lerobot_meat.scripted_dataset`).
+
+Geometry used throughout (world frame, metres): the table top is z = 0, the right arm works at x > 0, the left
+at x < 0, both arms' grippers start at y = 0.5 pointing toward the centre. A mocap quaternion rotates the
+gripper in the world frame relative to its start orientation.
+"""
+
+import abc
+import collections
+from dataclasses import dataclass, field
+
+import numpy as np
+from dm_control import mujoco
+from dm_control.rl import control
+from gym_aloha.constants import ASSETS_DIR, DT, normalize_puppet_gripper_position
+from gym_aloha.tasks.sim_end_effector import InsertionEndEffectorTask, TransferCubeEndEffectorTask
+from gym_aloha.utils import sample_box_pose, sample_insertion_pose
+from scipy.spatial.transform import Rotation
+
+ARMS = ("left", "right")
+IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])  # (w, x, y, z), as MuJoCo's mocap_quat
+# Mocap positions at the start pose (gym-aloha's `initialize_robots`).
+START_MOCAP = {"left": np.array([-0.31718881, 0.5, 0.29525084]), "right": np.array([0.31718881, 0.5, 0.29525084])}
+# Finger midpoint relative to the mocap body at the start orientation, measured in this simulator.
+FINGER_OFFSET = {"left": np.array([-0.0419, 0.0, 0.0204]), "right": np.array([0.0419, 0.0, 0.0204])}
+
+
+def quat_about(axis: str, degrees: float) -> np.ndarray:
+    """(w, x, y, z) quaternion of a rotation about a world axis ("x", "y" or "z")."""
+    x, y, z, w = Rotation.from_euler(axis, degrees, degrees=True).as_quat()
+    return np.array([w, x, y, z])
+
+
+def rotation_matrix(quat: np.ndarray) -> np.ndarray:
+    return Rotation.from_quat(np.roll(quat, -1)).as_matrix()
+
+
+@dataclass
+class Waypoint:
+    """Arm target at a control step: finger midpoint (3,), gripper orientation (w, x, y, z), gripper 0..1."""
+
+    step: float
+    fingers: np.ndarray
+    quat: np.ndarray
+    gripper: float  # 0 closed, 1 open
+
+
+@dataclass
+class ArmPlan:
+    """Piecewise-linear interpolation between waypoints (quaternions are lerped and renormalized)."""
+
+    waypoints: list[Waypoint]
+
+    def at(self, step: float) -> Waypoint:
+        points = self.waypoints
+        if step <= points[0].step:
+            return points[0]
+        for start, end in zip(points[:-1], points[1:], strict=True):
+            if step <= end.step:
+                a = (step - start.step) / max(end.step - start.step, 1e-9)
+                quat = (1 - a) * start.quat + a * end.quat
+                return Waypoint(
+                    step,
+                    (1 - a) * start.fingers + a * end.fingers,
+                    quat / np.linalg.norm(quat),
+                    (1 - a) * start.gripper + a * end.gripper,
+                )
+        return points[-1]
+
+
+class EndEffectorTracker:
+    """Turns finger-midpoint targets into mocap commands.
+
+    The mocap weld is soft and the arms sag under gravity and contact, so an integral term on the measured
+    finger-midpoint error is added to the commanded position (clipped, so a blocked finger cannot wind it up).
+    """
+
+    def __init__(self, gain: float = 0.05, clip: float = 0.06):
+        self.gain = gain
+        self.clip = clip
+        self.integral = {arm: np.zeros(3) for arm in ARMS}
+
+    @staticmethod
+    def finger_midpoint(physics, arm: str) -> np.ndarray:
+        names = (f"vx300s_{arm}/10_left_gripper_finger", f"vx300s_{arm}/10_right_gripper_finger")
+        return (physics.named.data.geom_xpos[names[0]] + physics.named.data.geom_xpos[names[1]]) / 2
+
+    def command(self, physics, arm: str, target: Waypoint) -> np.ndarray:
+        """(8,) mocap command for one arm: position (3), quaternion (4), gripper (1)."""
+        error = target.fingers - self.finger_midpoint(physics, arm)
+        self.integral[arm] = np.clip(self.integral[arm] + self.gain * error, -self.clip, self.clip)
+        mocap = target.fingers - rotation_matrix(target.quat) @ FINGER_OFFSET[arm] + self.integral[arm]
+        return np.concatenate([mocap, target.quat, [target.gripper]])
+
+
+class ScriptedPolicy(abc.ABC):
+    """A scripted bimanual policy: waypoints for both arms planned from the objects' poses.
+
+    Times are in steps of the nominal episode length (Table 9 of the paper); `run_scripted_episode` rescales
+    them when another length is asked for.
+    """
+
+    task: str
+    nominal_length: int
+    phases: tuple[tuple[str, int], ...]  # (name, last step of the phase), in order
+
+    def __init__(self):
+        self.plans: dict[str, ArmPlan] = {}
+
+    @abc.abstractmethod
+    def plan(self, env_state: np.ndarray) -> None:
+        """Set `self.plans` from the objects' initial poses (env_state as gym-aloha reports it)."""
+
+    def replan(self, step: int, env_state: np.ndarray) -> None:  # noqa: B027 - optional hook
+        """Adjust the plans at `step` from the objects' current poses (closed-loop scripts)."""
+
+    def phase(self, step: float) -> str:
+        for name, last_step in self.phases:
+            if step <= last_step:
+                return name
+        return self.phases[-1][0]
+
+    @property
+    def phase_names(self) -> list[str]:
+        return [name for name, _ in self.phases]
+
+
+class TransferCubeScript(ScriptedPolicy):
+    """Right arm picks the cube and lifts it to the centre; the left arm takes it over; the right lets go.
+
+    The right gripper picks with its fingers tilted 60 degrees down from horizontal (they close on the cube's
+    y faces); the left gripper is rolled 90 degrees about x so its fingers close on the cube's top and bottom
+    faces from the -x side and do not collide with the right fingers. The left's approach is aimed at where
+    the cube actually is once the right arm has settled at the meeting point.
+    """
+
+    task = "transfer_cube"
+    nominal_length = 400
+    phases = (("approach", 130), ("grasp", 160), ("lift-transport", 250), ("handoff", 335), ("release", 400))
+
+    cube_half_size = 0.02
+    meet = np.array([0.0, 0.5, 0.25])
+    pick_height = 0.025  # finger midpoint above the cube centre when closing
+    left_offset = np.array([-0.03, 0.0, 0.01])  # left finger midpoint relative to the cube at the handoff
+    left_start, left_closed, right_open = 250, 290, 320
+
+    def __init__(self):
+        super().__init__()
+        self.right_quat = quat_about("y", -60)
+        self.left_quat = quat_about("x", 90)
+
+    def plan(self, env_state: np.ndarray) -> None:
+        cube = env_state[:3].copy()
+        cube[2] = self.cube_half_size  # resting on the table
+        grasp = cube + [0, 0, self.pick_height]
+        rq, meet = self.right_quat, self.meet
+        start = {arm: START_MOCAP[arm] + FINGER_OFFSET[arm] for arm in ARMS}
+        away = meet + [0.1, 0, 0.05]
+        self.plans["right"] = ArmPlan(
+            [
+                Waypoint(0, start["right"], IDENTITY_QUAT, 0),
+                Waypoint(90, cube + [0, 0, 0.08], rq, 1),
+                Waypoint(130, grasp, rq, 1),
+                Waypoint(150, grasp, rq, 0),
+                Waypoint(160, grasp, rq, 0),
+                Waypoint(220, meet, rq, 0),
+                Waypoint(self.right_open, meet, rq, 0),
+                Waypoint(self.right_open + 15, meet, rq, 1),
+                Waypoint(self.right_open + 60, away, rq, 1),
+            ]
+        )
+        self._plan_left(pre_handoff=meet + [-0.12, 0, 0], handoff=meet + self.left_offset)
+        self._handoff_aimed = False
+
+    def _plan_left(self, pre_handoff: np.ndarray, handoff: np.ndarray) -> None:
+        lq = self.left_quat
+        start = START_MOCAP["left"] + FINGER_OFFSET["left"]
+        self.plans["left"] = ArmPlan(
+            [
+                Waypoint(0, start, IDENTITY_QUAT, 0),
+                Waypoint(150, pre_handoff, lq, 1),
+                Waypoint(self.left_start, pre_handoff, lq, 1),
+                Waypoint(self.left_closed, handoff, lq, 1),
+                Waypoint(self.left_closed + 20, handoff, lq, 0),
+                Waypoint(self.right_open + 15, handoff, lq, 0),
+                Waypoint(self.right_open + 60, handoff - [0.08, 0, 0], lq, 0),
+            ]
+        )
+
+    def replan(self, step: int, env_state: np.ndarray) -> None:
+        if step >= self.left_start and not self._handoff_aimed:
+            self._plan_left(pre_handoff=self.meet + [-0.12, 0, 0], handoff=env_state[:3] + self.left_offset)
+            self._handoff_aimed = True
+
+
+class InsertionScript(ScriptedPolicy):
+    """Right arm picks the peg, left arm the socket; both lift to the centre and the peg is pushed in.
+
+    Long objects squeezed between the flat fingers turn to lie along the fingers, so after the lift both
+    grippers level out (tilt 0), which levels the peg and socket. The insertion is closed-loop on the objects'
+    poses: the right arm moves so the peg tip follows a point on the socket's axis, and only advances into the
+    socket while the tip is within `tolerance` of that axis.
+    """
+
+    task = "insertion"
+    nominal_length = 500
+    phases = (("approach", 130), ("grasp", 160), ("transport", 240), ("align", 300), ("insert", 500))
+
+    socket_meet = np.array([-0.1, 0.5, 0.25])
+    peg_half_length = socket_half_length = 0.06
+    standoff = 0.03  # peg tip distance outside the socket mouth while aligning
+    insert_depth = 0.05  # how far the tip goes past the mouth (the pin starts 0.02 inside)
+    tolerance = 0.004
+    insert_speed = 0.0005  # metres per step
+    object_gain = 0.05
+
+    def __init__(self):
+        super().__init__()
+        self.pick_quat = {"right": quat_about("y", -60), "left": quat_about("y", 60)}
+        self.level_quat = {"right": IDENTITY_QUAT, "left": IDENTITY_QUAT}
+        self.depth = self.standoff
+        self.correction = np.zeros(3)
+
+    def plan(self, env_state: np.ndarray) -> None:
+        peg, socket = env_state[:3].copy(), env_state[7:10].copy()
+        peg[2], socket[2] = 0.01, 0.022  # resting heights
+        peg_meet = self.socket_meet + [self.peg_half_length + self.socket_half_length + self.standoff, 0, 0]
+        for arm, obj, meet in (("right", peg, peg_meet), ("left", socket, self.socket_meet)):
+            pick, level = self.pick_quat[arm], self.level_quat[arm]
+            start = START_MOCAP[arm] + FINGER_OFFSET[arm]
+            self.plans[arm] = ArmPlan(
+                [
+                    Waypoint(0, start, IDENTITY_QUAT, 0),
+                    Waypoint(90, obj + [0, 0, 0.08], pick, 1),
+                    Waypoint(130, obj, pick, 1),
+                    Waypoint(150, obj, pick, 0),
+                    Waypoint(160, obj, pick, 0),
+                    Waypoint(240, meet, level, 0),
+                ]
+            )
+        self.depth = self.standoff
+        self.correction = np.zeros(3)
+        self._peg_meet = self.plans["right"].waypoints[-1]
+
+    def replan(self, step: int, env_state: np.ndarray) -> None:
+        if step < 240:
+            return
+        peg_rot = Rotation.from_quat(np.roll(env_state[3:7], -1))
+        socket_rot = Rotation.from_quat(np.roll(env_state[10:14], -1))
+        tip = env_state[:3] + peg_rot.apply([-self.peg_half_length, 0, 0])
+        mouth = env_state[7:10] + socket_rot.apply([self.socket_half_length, 0, 0])
+        axis = socket_rot.apply([1.0, 0, 0])
+        offset = tip - mouth
+        lateral = offset - axis * np.dot(offset, axis)
+        if step >= 300 and np.abs(lateral).max() < self.tolerance:
+            self.depth = max(self.depth - self.insert_speed, -self.insert_depth)
+        error = mouth + axis * self.depth - tip
+        self.correction = np.clip(self.correction + self.object_gain * error, -0.05, 0.05)
+        meet = self._peg_meet
+        moved = Waypoint(meet.step, meet.fingers + self.correction, meet.quat, meet.gripper)
+        self.plans["right"] = ArmPlan([*self.plans["right"].waypoints[:-1], moved])
+
+
+SCRIPTS: dict[str, type[ScriptedPolicy]] = {"transfer_cube": TransferCubeScript, "insertion": InsertionScript}
+
+
+class _SeededEndEffectorTask:
+    """Mixin for gym-aloha's end-effector tasks: objects placed from a seed, no camera rendering."""
+
+    seed: int | None = None
+
+    def get_observation(self, physics):
+        observation = collections.OrderedDict()
+        observation["qpos"] = self.get_qpos(physics)
+        observation["env_state"] = self.get_env_state(physics)
+        return observation
+
+
+class _TransferCubeEE(_SeededEndEffectorTask, TransferCubeEndEffectorTask):
+    def initialize_episode(self, physics):
+        self.initialize_robots(physics)
+        physics.named.data.qpos["red_box_joint"] = sample_box_pose(self.seed)
+        super(TransferCubeEndEffectorTask, self).initialize_episode(physics)
+
+
+class _InsertionEE(_SeededEndEffectorTask, InsertionEndEffectorTask):
+    def initialize_episode(self, physics):
+        self.initialize_robots(physics)
+        peg_pose, socket_pose = sample_insertion_pose(self.seed)
+        physics.named.data.qpos["red_peg_joint"] = peg_pose
+        physics.named.data.qpos["blue_socket_joint"] = socket_pose
+        super(InsertionEndEffectorTask, self).initialize_episode(physics)
+
+
+_EE_TASKS = {
+    "transfer_cube": (_TransferCubeEE, "bimanual_viperx_end_effector_transfer_cube.xml"),
+    "insertion": (_InsertionEE, "bimanual_viperx_end_effector_insertion.xml"),
+}
+
+
+@dataclass
+class ScriptedEpisode:
+    """One scripted end-effector rollout.
+
+    Attributes:
+        joint_actions: (T, 14) joint-space actions (gym-aloha's layout: left arm 6, left gripper, right arm 6,
+            right gripper; grippers normalized 0 closed .. 1 open) that reproduce the rollout.
+        rewards: (T,) reward stage per step in the end-effector simulation.
+        phases: (T,) phase name per step.
+    """
+
+    task: str
+    seed: int
+    joint_actions: np.ndarray
+    rewards: np.ndarray
+    phases: list[str] = field(default_factory=list)
+
+    @property
+    def success(self) -> bool:
+        return bool(self.rewards.max() == 4)
+
+
+def run_scripted_episode(task: str, seed: int, episode_length: int | None = None) -> ScriptedEpisode:
+    """Run a task's script in the end-effector simulation; objects are placed as gym-aloha places them for
+    `seed`, so the joint trajectory can be replayed in `gym_aloha`'s joint-space env reset with that seed."""
+    if task not in SCRIPTS:
+        raise ValueError(f"task must be one of {sorted(SCRIPTS)}, got {task!r}")
+    script = SCRIPTS[task]()
+    episode_length = episode_length or script.nominal_length
+    if episode_length < 1:
+        raise ValueError(f"episode_length must be >= 1, got {episode_length}")
+    task_cls, xml = _EE_TASKS[task]
+    sim_task = task_cls()
+    sim_task.seed = seed
+    physics = mujoco.Physics.from_xml_path(str(ASSETS_DIR / xml))
+    env = control.Environment(
+        physics, sim_task, float("inf"), control_timestep=DT, n_sub_steps=None, flat_observation=False
+    )
+    timestep = env.reset()
+    script.plan(timestep.observation["env_state"])
+    tracker = EndEffectorTracker()
+    time_scale = script.nominal_length / episode_length
+    actions, rewards, phases = [], [], []
+    for step in range(episode_length):
+        script_step = step * time_scale
+        script.replan(round(script_step), timestep.observation["env_state"])
+        command = np.concatenate(
+            [tracker.command(env.physics, arm, script.plans[arm].at(script_step)) for arm in ARMS]
+        )
+        timestep = env.step(command)
+        joints = timestep.observation["qpos"].copy()
+        # Replay commands the grippers, so record the gripper *command*, not where the fingers stopped.
+        gripper_ctrl = env.physics.data.ctrl
+        joints[6] = normalize_puppet_gripper_position(gripper_ctrl[0])
+        joints[13] = normalize_puppet_gripper_position(gripper_ctrl[2])
+        actions.append(joints)
+        rewards.append(timestep.reward)
+        phases.append(script.phase(script_step))
+    return ScriptedEpisode(task, seed, np.array(actions, dtype=np.float32), np.array(rewards), phases)
