@@ -137,14 +137,18 @@ class FastAlohaEnv(AlohaEnv):
         return observation, info
 
     def render(self):
-        """The top camera at the visualization size; reuses the observation frame when it is the same."""
+        """The top camera at the visualization size (for eval videos); reuses the observation's frame when
+        it has the same size."""
         same_size = (self.visualization_height, self.visualization_width) == (
             self.observation_height,
             self.observation_width,
         )
         if same_size and "top" in getattr(self, "_last_images", {}):
             return self._last_images["top"]
-        return super().render()
+        flags = None if self.shadows else {"shadow": False}
+        return self._env.physics.render(
+            self.visualization_height, self.visualization_width, camera_id="top", render_flag_overrides=flags
+        )
 
 
 def register_gym_envs() -> None:
@@ -167,6 +171,7 @@ class AlohaFastEnv(EnvConfig):
         environment_state: Also observe the object poses as `observation.environment_state`.
         shadows: Render shadows as gym-aloha does (frames then equal gym-aloha's); False is ~2-3x faster on
             CPU.
+        visualization_height / visualization_width: Size of the eval video frames (top camera).
     """
 
     task: str | None = "AlohaTransferCube-v0"
@@ -177,6 +182,8 @@ class AlohaFastEnv(EnvConfig):
     observation_width: int = 640
     environment_state: bool = False
     shadows: bool = True
+    visualization_height: int = 480
+    visualization_width: int = 640
     render_mode: str = "rgb_array"
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=dict)
@@ -223,6 +230,8 @@ class AlohaFastEnv(EnvConfig):
             "observation_width": self.observation_width,
             "environment_state": self.environment_state,
             "shadows": self.shadows,
+            "visualization_height": self.visualization_height,
+            "visualization_width": self.visualization_width,
             "render_mode": self.render_mode,
             "max_episode_steps": self.episode_length,
         }
