@@ -147,3 +147,29 @@ def test_torchrun_ddp_trains_with_an_expert_that_gets_no_token(dataset, tmp_path
     used = [name for name in weights if ".experts.0." in name]
     assert unused and all(torch.equal(weights[name], started[name]) for name in unused)
     assert any(not torch.equal(weights[name], started[name]) for name in used)
+
+
+def test_lerobot_eval_on_aloha_fast_and_stage_table(trained_run, tmp_path):
+    checkpoint = trained_run / "checkpoints" / "000010" / "pretrained_model"
+    run([str(BIN / "lerobot-eval"), f"--policy.path={checkpoint}", "--env.type=aloha_fast",
+         "--env.task=AlohaTransferCube-v0", "--env.observation_height=24", "--env.observation_width=32",
+         "--env.shadows=false", "--env.visualization_height=48", "--env.visualization_width=64",
+         "--env.episode_length=15", "--eval.n_episodes=2", "--eval.batch_size=2", "--policy.device=cpu",
+         f"--output_dir={tmp_path / 'eval'}"], cwd=tmp_path)  # fmt: skip
+    info_path = tmp_path / "eval" / "eval_info.json"
+    assert len(json.loads(info_path.read_text())["per_task"][0]["metrics"]["max_rewards"]) == 2
+    table = run([str(BIN / "lerobot-meat-stages"), str(info_path), "--task", "transfer_cube"], cwd=tmp_path)
+    assert "| model | Touch | Lift | Transfer |" in table
+
+
+def test_lerobot_train_on_a_recorded_scripted_dataset(tmp_path):
+    root = tmp_path / "scripted"
+    log = run([str(BIN / "lerobot-meat-scripted"), "--task", "transfer_cube", "--num-episodes", "2",
+               "--root", str(root), "--cameras", "none", "--environment-state", "--episode-length", "60"],
+              cwd=tmp_path)  # fmt: skip
+    assert "saved to" in log and (root / "scripted_summary.json").is_file()
+    flags = ["--policy.type=meat", *TINY_POLICY_FLAGS]
+    out = tmp_path / "train"
+    run([str(BIN / "lerobot-train"), *flags, *train_flags(root, out, steps=2)], cwd=tmp_path)
+    config = json.loads((out / "checkpoints" / "000002" / "pretrained_model" / "config.json").read_text())
+    assert set(config["input_features"]) == {"observation.state", "observation.environment_state"}

@@ -40,6 +40,7 @@ def test_defaults_follow_the_papers_table_11():
         ({"router_aux_loss_coef": -1e-3}, "router_aux_loss_coef"),
         ({"aux_free_bias_update_rate": -0.1}, "aux_free_bias_update_rate"),
         ({"n_shared_experts": 2}, "n_shared_experts"),
+        ({"collapse_warning_steps": 0}, "collapse_warning_steps"),
     ],
 )
 def test_bad_values_are_rejected_naming_the_field(overrides, field_name):

@@ -211,3 +211,17 @@ def test_push_writes_a_model_card_that_describes_meat(tmp_path, monkeypatch):
 
 def test_is_still_an_act_policy():
     assert issubclass(MEATPolicy, ACTPolicy)
+
+
+def test_training_warns_when_a_layer_collapses_onto_one_expert(caplog):
+    policy = MEATPolicy(tiny_config(top_k=1, load_balancing="none", collapse_warning_steps=2))
+    for moe in policy.moe_modules():
+        moe.expert_bias.copy_(torch.tensor([10.0, 0.0, 0.0, 0.0]))  # every token picks expert 0
+    policy.train()
+    with caplog.at_level("WARNING"):
+        _, info = policy.forward(training_batch())
+        assert info["routing_effective_experts_min"] == pytest.approx(1.0)
+        assert not [r for r in caplog.records if "collapse" in r.getMessage().lower()]
+        policy.forward(training_batch(seed=1))
+    warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert any("decoder.0" in message for message in warnings), warnings

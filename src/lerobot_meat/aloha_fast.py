@@ -47,7 +47,9 @@ class _SelectiveRendering:
         # Shadows (a 4096^2 shadow map) are most of the software-rendering cost on CPU.
         flags = None if self.shadows else {"shadow": False}
         observation["images"] = {
-            camera: physics.render(self.height, self.width, camera_id=CAMERAS[camera], render_flag_overrides=flags)
+            camera: physics.render(
+                self.height, self.width, camera_id=CAMERAS[camera], render_flag_overrides=flags
+            )
             for camera in self.cameras
         }
         return observation
@@ -195,7 +197,9 @@ class AlohaFastEnv(EnvConfig):
         if unknown:
             raise ValueError(f"`env.cameras` entries must be in {list(CAMERAS)}, unknown: {unknown}")
         if not self.cameras and not self.environment_state:
-            raise ValueError("`env.cameras` is empty and `env.environment_state` is False: nothing to observe")
+            raise ValueError(
+                "`env.cameras` is empty and `env.environment_state` is False: nothing to observe"
+            )
         if self.observation_height < 1 or self.observation_width < 1 or self.episode_length < 1:
             raise ValueError(
                 "`env.observation_height`, `env.observation_width` and `env.episode_length` must be >= 1"

@@ -39,6 +39,8 @@ class MEATConfig(ACTConfig):
             applied after every optimizer step when `load_balancing="aux_free"`.
         norm_type: "layernorm" (ACT's) or "rmsnorm" for every normalization layer of the transformer
             (paper section 6.3).
+        collapse_warning_steps: Log a warning when a MoE layer's effective number of experts stays below 1.1
+            (nearly every token on one expert) for this many training steps in a row.
     """
 
     n_decoder_layers: int = 7
@@ -51,6 +53,7 @@ class MEATConfig(ACTConfig):
     router_aux_loss_coef: float = 1e-3
     aux_free_bias_update_rate: float = 1e-3
     norm_type: str = "layernorm"
+    collapse_warning_steps: int = 200
 
     def __post_init__(self):
         super().__post_init__()
@@ -82,6 +85,8 @@ class MEATConfig(ACTConfig):
             )
         if self.norm_type not in NORM_TYPES:
             raise ValueError(f"`norm_type` must be one of {list(NORM_TYPES)}. Got {self.norm_type!r}.")
+        if self.collapse_warning_steps < 1:
+            raise ValueError(f"`collapse_warning_steps` must be >= 1. Got {self.collapse_warning_steps}.")
         for name in ("router_aux_loss_coef", "aux_free_bias_update_rate"):
             if getattr(self, name) < 0:
                 raise ValueError(f"`{name}` must be >= 0. Got {getattr(self, name)}.")

@@ -16,7 +16,7 @@ from torch import Tensor, nn
 
 from lerobot_meat.configuration_meat import MEATConfig
 from lerobot_meat.moe import FeedForward, RoutingDecision, SparseMoE
-from lerobot_meat.routing.metrics import balance_metrics
+from lerobot_meat.routing.health import CollapseMonitor, effective_experts_from_counts
 
 # Stacks whose tokens end with the action chunk, so `action_is_pad` marks their trailing tokens.
 _STACKS_ENDING_WITH_ACTIONS = ("vae_encoder", "decoder")
@@ -92,6 +92,7 @@ class MEATPolicy(ACTPolicy):
             for stack in _transformer_stacks(self.model).values():
                 replace_layer_norms_with_rms_norms(stack)
         install_moe_layers(self.model, config)
+        self.collapse_monitor = CollapseMonitor(threshold=1.1, patience=config.collapse_warning_steps)
 
     def moe_modules(self) -> list[SparseMoE]:
         """Every `SparseMoE` of the model: VAE encoder, encoder, then decoder layers, in layer order."""
@@ -122,7 +123,11 @@ class MEATPolicy(ACTPolicy):
         if self.config.load_balancing == "aux_loss":
             loss = loss + self.config.router_aux_loss_coef * aux_loss
         loss_dict["router_aux_loss"] = aux_loss.item()
-        loss_dict.update(routing_health(decisions))
+        health, effective_experts = routing_health(decisions)
+        loss_dict.update(health)
+        if self.training and _is_main_process():
+            names = [f"{decision.stack}.{decision.layer_index}" for decision in decisions]
+            self.collapse_monitor.update(dict(zip(names, effective_experts, strict=True)))
         return loss, loss_dict
 
     def update(self) -> None:
@@ -164,17 +169,24 @@ class MEATPolicy(ACTPolicy):
         return card
 
 
-def routing_health(decisions: list[RoutingDecision]) -> dict[str, float]:
-    """Cheap per-step routing figures over MoE layers, for the training log."""
-    usage = torch.stack([decision.tokens_per_expert for decision in decisions]).cpu().numpy()
-    per_layer = [balance_metrics(layer_usage) for layer_usage in usage]
-    entropy = np.array([metrics["normalized_entropy"] for metrics in per_layer])
-    effective = np.array([metrics["effective_experts"] for metrics in per_layer])
-    return {
-        "routing_entropy_mean": float(entropy.mean()),
-        "routing_entropy_min": float(entropy.min()),
-        "routing_effective_experts_min": float(effective.min()),
+def routing_health(decisions: list[RoutingDecision]) -> tuple[dict[str, float], np.ndarray]:
+    """Cheap per-step routing figures over MoE layers for the training log, and (L,) effective experts."""
+    counts = torch.stack([decision.tokens_per_expert for decision in decisions]).cpu().numpy()  # (L, N)
+    effective = effective_experts_from_counts(counts)
+    n_experts = counts.shape[1]
+    entropy = np.log(effective) / np.log(n_experts) if n_experts > 1 else np.ones_like(effective)
+    figures = {
+        "routing_entropy_mean": float(np.nanmean(entropy)),
+        "routing_entropy_min": float(np.nanmin(entropy)),
+        "routing_effective_experts_min": float(np.nanmin(effective)),
     }
+    return figures, effective
+
+
+def _is_main_process() -> bool:
+    return not (torch.distributed.is_available() and torch.distributed.is_initialized()) or (
+        torch.distributed.get_rank() == 0
+    )
 
 
 def parameter_counts(policy: MEATPolicy) -> dict[str, int]:

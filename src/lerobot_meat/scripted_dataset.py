@@ -107,6 +107,7 @@ def record_scripted_dataset(cfg: RecordingConfig) -> dict:
         shadows=cfg.shadows,
     )
     episodes = []
+    dataset = None
     try:
         dataset = LeRobotDataset.create(
             cfg.repo_id, fps=FPS, features=dataset_features(cfg), root=partial, robot_type="aloha",
@@ -123,9 +124,14 @@ def record_scripted_dataset(cfg: RecordingConfig) -> dict:
             else:
                 dataset.clear_episode_buffer()
             episodes.append(
-                {"seed": seed, "ee_success": scripted.success, "max_reward": int(max_stage), "success": success,
-                 "saved": keep}
-            )  # fmt: skip
+                {
+                    "seed": seed,
+                    "ee_success": scripted.success,
+                    "max_reward": int(max_stage),
+                    "success": success,
+                    "saved": keep,
+                }
+            )
         dataset.finalize()
         summary = {
             "task": cfg.task,
@@ -136,7 +142,9 @@ def record_scripted_dataset(cfg: RecordingConfig) -> dict:
             "n_end_effector_success": sum(e["ee_success"] for e in episodes),
             "phase_names": phase_names,
             "episodes": episodes,
-            "config": {key: str(value) if isinstance(value, Path) else value for key, value in asdict(cfg).items()},
+            "config": {
+                key: str(value) if isinstance(value, Path) else value for key, value in asdict(cfg).items()
+            },
         }
         if summary["n_saved"] == 0:
             raise RuntimeError(f"no episode was saved ({summary['n_success']} successes); nothing to write")
@@ -146,6 +154,14 @@ def record_scripted_dataset(cfg: RecordingConfig) -> dict:
             shutil.rmtree(cfg.root)
         partial.rename(cfg.root)
     except BaseException:
+        if dataset is not None:
+            # Close LeRobot's writers first: they flush buffered metadata when closed or collected, which
+            # would re-create files after the directory is removed.
+            try:
+                dataset.clear_episode_buffer()
+                dataset.finalize()
+            finally:
+                del dataset
         shutil.rmtree(partial, ignore_errors=True)
         raise
     finally:
@@ -180,7 +196,9 @@ def parse_args(argv: list[str] | None = None) -> RecordingConfig:
     parser.add_argument("--task", required=True, choices=sorted(SCRIPTS))
     parser.add_argument("--root", required=True, type=Path, help="where to write the dataset")
     parser.add_argument("--num-episodes", type=int, default=50)
-    parser.add_argument("--cameras", default="top", help="comma-separated, from top,angle,front_close; or none")
+    parser.add_argument(
+        "--cameras", default="top", help="comma-separated, from top,angle,front_close; or none"
+    )
     parser.add_argument("--image-height", type=int, default=480)
     parser.add_argument("--image-width", type=int, default=640)
     parser.add_argument("--environment-state", action="store_true", help="also record object poses")
@@ -191,7 +209,9 @@ def parse_args(argv: list[str] | None = None) -> RecordingConfig:
     parser.add_argument("--no-shadows", action="store_true", help="render without shadows (faster on CPU)")
     parser.add_argument("--repo-id", default=None, help="dataset repo id (default: local/<root name>)")
     args = parser.parse_args(argv)
-    cameras = [] if args.cameras.strip().lower() == "none" else [c.strip() for c in args.cameras.split(",") if c]
+    cameras = (
+        [] if args.cameras.strip().lower() == "none" else [c.strip() for c in args.cameras.split(",") if c]
+    )
     try:
         return RecordingConfig(
             task=args.task, root=args.root, num_episodes=args.num_episodes, cameras=cameras,
@@ -209,8 +229,8 @@ def main(argv: list[str] | None = None) -> None:
     cfg = parse_args(argv)
     summary = record_scripted_dataset(cfg)
     print(
-        f"{summary['task']}: {summary['n_success']}/{summary['n_episodes']} scripted episodes reached reward 4 "
-        f"({summary['success_rate']:.0%}); {summary['n_saved']} saved to {cfg.root}"
+        f"{summary['task']}: {summary['n_success']}/{summary['n_episodes']} scripted episodes reached "
+        f"reward 4 ({summary['success_rate']:.0%}); {summary['n_saved']} saved to {cfg.root}"
     )
 
 

@@ -25,7 +25,10 @@ from scipy.spatial.transform import Rotation
 ARMS = ("left", "right")
 IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])  # (w, x, y, z), as MuJoCo's mocap_quat
 # Mocap positions at the start pose (gym-aloha's `initialize_robots`).
-START_MOCAP = {"left": np.array([-0.31718881, 0.5, 0.29525084]), "right": np.array([0.31718881, 0.5, 0.29525084])}
+START_MOCAP = {
+    "left": np.array([-0.31718881, 0.5, 0.29525084]),
+    "right": np.array([0.31718881, 0.5, 0.29525084]),
+}
 # Finger midpoint relative to the mocap body at the start orientation, measured in this simulator.
 FINGER_OFFSET = {"left": np.array([-0.0419, 0.0, 0.0204]), "right": np.array([0.0419, 0.0, 0.0204])}
 
@@ -215,6 +218,8 @@ class InsertionScript(ScriptedPolicy):
     peg_half_length = socket_half_length = 0.06
     standoff = 0.03  # peg tip distance outside the socket mouth while aligning
     insert_depth = 0.05  # how far the tip goes past the mouth (the pin starts 0.02 inside)
+    pick_height = {"right": 0.025, "left": 0.015}  # finger midpoint above the object's centre when closing
+    level_gain = 0.01  # degrees of gripper pitch per degree of object pitch per step
     tolerance = 0.004
     insert_speed = 0.0005  # metres per step
     object_gain = 0.05
@@ -233,25 +238,32 @@ class InsertionScript(ScriptedPolicy):
         for arm, obj, meet in (("right", peg, peg_meet), ("left", socket, self.socket_meet)):
             pick, level = self.pick_quat[arm], self.level_quat[arm]
             start = START_MOCAP[arm] + FINGER_OFFSET[arm]
+            grasp = obj + [0, 0, self.pick_height[arm]]
             self.plans[arm] = ArmPlan(
                 [
                     Waypoint(0, start, IDENTITY_QUAT, 0),
                     Waypoint(90, obj + [0, 0, 0.08], pick, 1),
-                    Waypoint(130, obj, pick, 1),
-                    Waypoint(150, obj, pick, 0),
-                    Waypoint(160, obj, pick, 0),
+                    Waypoint(130, grasp, pick, 1),
+                    Waypoint(150, grasp, pick, 0),
+                    Waypoint(160, grasp, pick, 0),
                     Waypoint(240, meet, level, 0),
                 ]
             )
         self.depth = self.standoff
         self.correction = np.zeros(3)
-        self._peg_meet = self.plans["right"].waypoints[-1]
+        self._meet = {arm: self.plans[arm].waypoints[-1] for arm in ARMS}
+        self.pitch = {arm: 0.0 for arm in ARMS}
 
     def replan(self, step: int, env_state: np.ndarray) -> None:
         if step < 240:
             return
         peg_rot = Rotation.from_quat(np.roll(env_state[3:7], -1))
         socket_rot = Rotation.from_quat(np.roll(env_state[10:14], -1))
+        # Level each object by pitching its gripper against the object's own pitch (about y).
+        for arm, rot in (("right", peg_rot), ("left", socket_rot)):
+            axis_x, _, axis_z = rot.apply([1.0, 0, 0])
+            object_pitch = np.degrees(np.arctan2(-axis_z, axis_x))  # rotation about +y that tilts it
+            self.pitch[arm] = float(np.clip(self.pitch[arm] - self.level_gain * object_pitch, -80, 80))
         tip = env_state[:3] + peg_rot.apply([-self.peg_half_length, 0, 0])
         mouth = env_state[7:10] + socket_rot.apply([self.socket_half_length, 0, 0])
         axis = socket_rot.apply([1.0, 0, 0])
@@ -261,9 +273,11 @@ class InsertionScript(ScriptedPolicy):
             self.depth = max(self.depth - self.insert_speed, -self.insert_depth)
         error = mouth + axis * self.depth - tip
         self.correction = np.clip(self.correction + self.object_gain * error, -0.05, 0.05)
-        meet = self._peg_meet
-        moved = Waypoint(meet.step, meet.fingers + self.correction, meet.quat, meet.gripper)
-        self.plans["right"] = ArmPlan([*self.plans["right"].waypoints[:-1], moved])
+        for arm in ARMS:
+            meet = self._meet[arm]
+            fingers = meet.fingers + (self.correction if arm == "right" else 0)
+            moved = Waypoint(meet.step, fingers, quat_about("y", self.pitch[arm]), meet.gripper)
+            self.plans[arm] = ArmPlan([*self.plans[arm].waypoints[:-1], moved])
 
 
 SCRIPTS: dict[str, type[ScriptedPolicy]] = {"transfer_cube": TransferCubeScript, "insertion": InsertionScript}

@@ -54,14 +54,23 @@ def aggregate_runs(runs: list[list[float]], task: str) -> dict:
 
 def to_markdown(table: dict, label: str = "model") -> str:
     names = list(table["columns"])
-    header = f"| {label} | " + " | ".join(names) + " |\n|---|" + "---|" * len(names) + "\n"
+    header = "| model | " + " | ".join(names) + " |\n|---|" + "---|" * len(names) + "\n"
     cells = []
     for name in names:
         column = table["columns"][name]
-        cells.append(f"{column['mean']:.1f} ± {column['std']:.1f}" if table["n_runs"] > 1 else f"{column['mean']:.1f}")
+        cells.append(
+            f"{column['mean']:.1f} ± {column['std']:.1f}" if table["n_runs"] > 1 else f"{column['mean']:.1f}"
+        )
     episodes = "+".join(str(n) for n in table["n_episodes"])
-    return header + f"| {label} | " + " | ".join(cells) + " |\n\n" + (
-        f"Success rate (%) per stage; {table['n_runs']} run(s), {episodes} episodes; mean ± std over runs.\n"
+    return (
+        header
+        + f"| {label} | "
+        + " | ".join(cells)
+        + " |\n\n"
+        + (
+            f"Success rate (%) per stage; {table['n_runs']} run(s), {episodes} episodes; "
+            "mean ± std over runs.\n"
+        )
     )
 
 

@@ -1,1 +1,11 @@
-"""Routing statistics of MEAT's MoE layers (paper Appendix A)."""
+"""Routing statistics of MEAT's MoE layers (paper section 4.6, Appendices A and B).
+
+- `metrics`: pure functions for Appendix A (eq. 12-23), Table 3's phase NMI and switch rate, Appendix B.
+- `recorder`: forward hooks that collect routing per layer, token and step in bounded memory.
+- `sources`: dataset replay and simulated rollouts through LeRobot's processors / env factory / rollout().
+- `report`: JSON, CSV, Markdown (Tables 3/6/7) and PNG figures (Figs. 6-10).
+- `cli`: the `lerobot-meat-routing` command.
+- `health`: the training-time collapse warning.
+
+Nothing is imported here: `modeling_meat` imports `metrics`, and the plugin must stay cheap to import.
+"""

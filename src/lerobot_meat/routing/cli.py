@@ -12,6 +12,7 @@ analysis and files `report.write_report` / `report.write_comparison`.
 """
 
 import argparse
+import json
 import math
 import os
 import sys
@@ -64,6 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--env.task", dest="env_task", default="AlohaTransferCube-v0")
     parser.add_argument("--env.episode_length", dest="env_episode_length", type=int, default=None)
+    # Any other `--env.<field>=<value>` (e.g. --env.observation_height=96) is passed to the EnvConfig.
     parser.add_argument(
         "--episodes",
         type=int,
@@ -133,6 +135,7 @@ def _collect(loaded, args):
         seed=args.seed,
         hidden_samples=args.hidden_samples,
         progress_bar=not args.no_progress,
+        env_kwargs=args.env_kwargs,
     )
 
 
@@ -156,8 +159,25 @@ def _summary_line(label: str, result: dict) -> str:
     )
 
 
+def _env_overrides(extra: Sequence[str], parser: argparse.ArgumentParser) -> dict:
+    """Further `--env.<field>=<value>` flags (any field of the EnvConfig type), values parsed as JSON
+    when they are JSON (numbers, true/false, lists) and kept as strings otherwise."""
+    overrides = {}
+    for item in extra:
+        name, sep, value = item.partition("=")
+        if not (name.startswith("--env.") and sep):
+            parser.error(f"unrecognized argument: {item}")
+        try:
+            overrides[name[len("--env.") :]] = json.loads(value)
+        except json.JSONDecodeError:
+            overrides[name[len("--env.") :]] = value
+    return overrides
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    args.env_kwargs = _env_overrides(extra, parser)
     os.environ.setdefault("MUJOCO_GL", "egl")  # gym-aloha renders on CPU only through EGL here
     if args.source is None:
         args.source = "dataset" if (args.dataset_root or args.dataset_repo_id) else "env"

@@ -15,10 +15,9 @@ Deviations from the paper's text, all documented in docs/routing.md:
 from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
-from sklearn.decomposition import PCA
-from sklearn.metrics import normalized_mutual_info_score
-from sklearn.neighbors import NearestNeighbors
-from sklearn.preprocessing import StandardScaler
+
+# scikit-learn is imported inside the functions that use it: modeling_meat imports `balance_metrics` from
+# here, and importing sklearn would add about a second to every `import lerobot_meat` (lerobot-train start).
 
 EPS = 1e-12
 BALANCE_KEYS = ("normalized_entropy", "effective_experts", "kl_to_uniform", "cv", "gini")
@@ -116,6 +115,8 @@ def normalized_features(*blocks) -> np.ndarray:
         (R, sum of widths) float64 with zero mean and unit variance per column; constant columns become 0
         (scikit-learn's StandardScaler leaves their scale at 1), so they do not affect distances.
     """
+    from sklearn.preprocessing import StandardScaler
+
     columns = [np.asarray(b, dtype=np.float64).reshape(len(b), -1) for b in blocks if b is not None]
     if not columns:
         raise ValueError("normalized_features needs at least one block")
@@ -133,13 +134,15 @@ def nearest_neighbors(features, k: int) -> np.ndarray:
     Returns:
         (R, min(k, R - 1)) int64, nearest first; a record is never its own neighbour. (R, 0) when R < 2.
     """
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
     x = np.asarray(features, dtype=np.float64)
     n_records = x.shape[0]
     k_eff = min(int(k), n_records - 1)
-    if k < 1:
-        raise ValueError(f"k must be >= 1, got {k}")
     if k_eff < 1:
         return np.zeros((n_records, 0), dtype=np.int64)
+    from sklearn.neighbors import NearestNeighbors
+
     index = NearestNeighbors(n_neighbors=k_eff).fit(x)
     # Querying without X returns the neighbours of each indexed point excluding the point itself.
     return index.kneighbors(return_distance=False).astype(np.int64)
@@ -237,6 +240,8 @@ def phase_nmi(dominant, phases) -> float:
     Returns:
         A value in [0, 1]; NaN when fewer than two distinct phases are known.
     """
+    from sklearn.metrics import normalized_mutual_info_score
+
     d = np.asarray(dominant)
     p = np.asarray(phases)
     known = p >= 0
@@ -351,6 +356,8 @@ def pca_projection(hidden_states, n_components: int = 2) -> tuple[np.ndarray, np
         (M, n_components) projection and (n_components,) explained variance ratio, from scikit-learn's PCA
         (centred, not whitened; each component's sign is scikit-learn's deterministic choice).
     """
+    from sklearn.decomposition import PCA
+
     x = np.asarray(hidden_states, dtype=np.float64)
     n = min(n_components, x.shape[0], x.shape[1])
     pca = PCA(n_components=n, svd_solver="full")

@@ -300,7 +300,7 @@ class RoutingRecorder:
         rng = np.random.default_rng(seed)
         self.aggregates = {name: LayerAggregate(self.n_experts) for name in self.layers}
         self._reservoirs = {name: _Reservoir(hidden_samples, rng) for name in self.layers}
-        self._roles_cache: dict[tuple[str, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._roles_cache: dict[tuple[str, int], tuple] = {}
         self._handles: list = []
         # Records: metadata lists, and per layer lists of (record ids, (B, 3, N) arrays).
         self._meta: list[StepContext] = []
@@ -354,8 +354,17 @@ class RoutingRecorder:
 
     @torch.no_grad()
     def _observe(self, name: str, decision: RoutingDecision) -> None:
+        """Fold one layer's RoutingDecision into the aggregates, the pending records and the reservoir."""
         seq_len, batch_size = decision.sequence_shape
         n = self.n_experts
+        # Check alignment before touching any state, so a misuse leaves the recorder as it was.
+        if self._pending is not None:
+            if len(self._pending) != batch_size:
+                raise ValueError(
+                    f"begin_step got {len(self._pending)} contexts, layer {name} saw a batch of {batch_size}"
+                )
+            if name in self._pending_layers:
+                raise RuntimeError(f"layer {name} ran twice within one begin_step/end_step")
         indices = decision.expert_indices.detach().cpu().numpy().reshape(seq_len, batch_size, -1)  # (S,B,K)
         probs = decision.router_probs.detach().float().cpu().numpy().reshape(seq_len, batch_size, n)
         if decision.token_mask is None:
@@ -400,22 +409,16 @@ class RoutingRecorder:
             axis=1,
         ).astype(np.float32)  # (B, 3, N)
 
+        # Records are appended at end_step in batch order, so batch element b becomes record len(meta) + b.
+        first_record = None
         if self._pending is not None:
-            if len(self._pending) != batch_size:
-                raise ValueError(
-                    f"begin_step got {len(self._pending)} contexts, layer {name} saw a batch of {batch_size}"
-                )
-            if name in self._pending_layers:
-                raise RuntimeError(f"layer {name} ran twice within one begin_step/end_step")
             self._pending_layers[name] = per_record
             first_record = len(self._meta)
-        else:
-            first_record = None
 
         reservoir = self._reservoirs[name]
         if reservoir.capacity > 0:
             token_s, token_b = np.nonzero(real)  # row-major over (S, B): token t = s * B + b
-            hidden = decision.hidden_states.view(seq_len, batch_size, -1)
+            hidden = decision.hidden_states.reshape(seq_len, batch_size, -1)
 
             def take(chosen: np.ndarray) -> dict[str, np.ndarray]:
                 s, b = token_s[chosen], token_b[chosen]

@@ -179,6 +179,11 @@ def table3_rows(results: dict[str, dict]) -> list[dict]:
     return rows
 
 
+def _task_name(source: dict) -> str:
+    """What Table 3's first column names: the env task or the dataset."""
+    return str(source.get("task") or source.get("repo_id") or "")
+
+
 def table3_markdown(results: dict[str, dict], task: str = "") -> str:
     header = ["Task", "Variant"] + [name for name, _, _ in TABLE3_COLUMNS]
     rows = []
@@ -589,7 +594,7 @@ def plot_fig8(records: RoutingRecords, path: Path, label: str = "") -> Path:
         mean,
         majority,
         f"Fig. 8-style expert activation averaged over {n_ep} rollout(s){f' ({label})' if label else ''}"
-        " - band: majority phase",
+        + (" - band: majority phase" if (majority >= 0).any() else ""),
         "mean top-1 expert-token fraction",
         path,
         end=max(records.lengths.values()) if records.lengths else None,
@@ -704,7 +709,7 @@ def write_report(
     files: list[Path] = [write_json(out / "metrics.json", result)]
 
     files.append(out / "table3.md")
-    (out / "table3.md").write_text(table3_markdown({label: result}))
+    (out / "table3.md").write_text(table3_markdown({label: result}, _task_name(source or {})))
     files.append(write_csv(out / "table3.csv", table3_rows({label: result})))
     files.append(write_json(out / "table3.json", table3_rows({label: result})))
 
@@ -767,7 +772,8 @@ def report_markdown(
         f"{first['n_records']} routing records (one per policy inference), {first['n_experts']} experts, "
         f"top-{first['top_k']}, k = {first['k']} nearest neighbours.\n\n"
     )
-    text += "## Table 3 layout: model mean of per-layer values\n\n" + table3_markdown(results) + "\n"
+    text += "## Table 3 layout: model mean of per-layer values\n\n"
+    text += table3_markdown(results, _task_name(source)) + "\n"
     for label, result in results.items():
         text += (
             "## "
@@ -802,7 +808,7 @@ def write_comparison(
     out.mkdir(parents=True, exist_ok=True)
     results = {label: result for label, (_, result) in models.items()}
     files = []
-    (out / "table3.md").write_text(table3_markdown(results))
+    (out / "table3.md").write_text(table3_markdown(results, _task_name(source or {})))
     files += [out / "table3.md", write_csv(out / "table3.csv", table3_rows(results))]
     files.append(write_json(out / "table3.json", table3_rows(results)))
     panels, data = [], []

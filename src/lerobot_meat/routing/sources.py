@@ -133,13 +133,9 @@ def replay_dataset(
     column = find_phase_column(dataset.features, phase_column)
     if phase_names is None and column is not None:
         phase_names = phase_names_of(dataset.features[column], column)
-    wanted = ["episode_index", "frame_index"] + ([column] if column else [])
-    table = dataset.hf_dataset.select_columns(wanted).with_format("numpy")[:]
-    episode_of = np.asarray(table["episode_index"]).reshape(-1)
+    # Only the index columns are read here (no image decoding) to pick the first `max_steps` frames.
+    table = dataset.hf_dataset.select_columns(["frame_index"]).with_format("numpy")[:]
     frame_of = np.asarray(table["frame_index"]).reshape(-1)
-    phase_of = (
-        np.asarray(table[column]).reshape(-1).astype(np.int64) if column else np.full(len(frame_of), -1)
-    )
     rows = np.flatnonzero(frame_of < max_steps) if max_steps else np.arange(len(frame_of))
     lengths = {int(e): int(meta.episodes[int(e)]["length"]) for e in episode_ids}
 
@@ -148,20 +144,19 @@ def replay_dataset(
         torch.utils.data.Subset(dataset, rows.tolist()), batch_size=batch_size, shuffle=False, num_workers=0
     )
     recorder = RoutingRecorder(policy, hidden_samples=hidden_samples, seed=seed, phase_names=phase_names)
-    position = 0
     with recorder, torch.no_grad():
         for batch in tqdm(loader, desc=f"replay {repo_id}", unit="batch", disable=not progress_bar):
-            batch_rows = rows[position : position + len(batch["frame_index"])]
-            position += len(batch_rows)
+            n_frames = len(batch["frame_index"])
             states = batch.get("observation.state")
+            phases = batch[column].reshape(n_frames, -1)[:, 0] if column else torch.full((n_frames,), -1)
             contexts = [
                 StepContext(
-                    episode=int(episode_of[r]),
-                    step=int(frame_of[r]),
-                    phase=int(phase_of[r]),
+                    episode=int(batch["episode_index"][i]),
+                    step=int(batch["frame_index"][i]),
+                    phase=int(phases[i]),
                     state=None if states is None else states[i].numpy(),
                 )
-                for i, r in enumerate(batch_rows)
+                for i in range(n_frames)
             ]
             observation = loaded.preprocessor(batch)
             recorder.begin_step(contexts)

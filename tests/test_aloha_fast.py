@@ -1,0 +1,68 @@
+"""The aloha_fast env: same frames and success semantics as gym-aloha, through LeRobot's env factory."""
+
+import gym_aloha  # noqa: F401  (registers gym-aloha's own envs)
+import gymnasium as gym
+import numpy as np
+import pytest
+from lerobot.envs.factory import make_env
+
+import lerobot_meat  # noqa: F401  (registers aloha_fast)
+from lerobot_meat.aloha_fast import AlohaFastEnv
+
+
+def test_top_camera_frames_equal_gym_alohas_for_the_same_seed_and_actions():
+    reference = gym.make("gym_aloha/AlohaTransferCube-v0", obs_type="pixels_agent_pos")
+    fast = gym.make("lerobot_meat/AlohaTransferCube-v0")
+    ref_obs, _ = reference.reset(seed=5)
+    fast_obs, info = fast.reset(seed=5)
+    assert fast_obs["pixels"]["top"].shape == (480, 640, 3) and info["reward_stage"] == 0
+    np.testing.assert_array_equal(fast_obs["pixels"]["top"], ref_obs["pixels"]["top"])
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        action = (ref_obs["agent_pos"] + rng.normal(0, 0.05, 14)).astype(np.float32)
+        ref_obs, ref_reward, ref_done, _, ref_info = reference.step(action)
+        fast_obs, fast_reward, fast_done, _, fast_info = fast.step(action)
+        np.testing.assert_array_equal(fast_obs["pixels"]["top"], ref_obs["pixels"]["top"])
+        np.testing.assert_array_equal(fast_obs["agent_pos"], ref_obs["agent_pos"])
+        assert (fast_reward, fast_done, fast_info["is_success"]) == (
+            ref_reward,
+            ref_done,
+            ref_info["is_success"],
+        )
+        assert fast_info["reward_stage"] == int(fast_reward)
+
+
+def test_renders_only_the_requested_cameras_at_the_requested_size():
+    env = gym.make("lerobot_meat/AlohaInsertion-v0", cameras=("top", "front_close"), observation_height=24,
+                   observation_width=32, environment_state=True, shadows=False)  # fmt: skip
+    observation, _ = env.reset(seed=0)
+    assert set(observation) == {"pixels", "agent_pos", "environment_state"}
+    assert set(observation["pixels"]) == {"top", "front_close"}
+    assert observation["pixels"]["top"].shape == (24, 32, 3)
+    assert observation["environment_state"].shape == (14,)
+    assert env.observation_space.contains(observation)
+
+
+def test_env_config_maps_features_like_lerobots_aloha():
+    cfg = AlohaFastEnv(task="AlohaTransferCube-v0", cameras=["top", "angle"], environment_state=True)
+    assert cfg.type == "aloha_fast" and cfg.gym_id == "lerobot_meat/AlohaTransferCube-v0"
+    assert cfg.features_map["pixels/top"] == "observation.images.top"
+    assert cfg.features_map["agent_pos"] == "observation.state"
+    assert cfg.features_map["environment_state"] == "observation.environment_state"
+    assert cfg.features["pixels/angle"].shape == (480, 640, 3)
+    envs = make_env(AlohaFastEnv(task="AlohaTransferCube-v0", cameras=[], environment_state=True,
+                                 episode_length=3))  # fmt: skip
+    vec = envs["aloha_fast"][0]
+    observation, _ = vec.reset(seed=[0])
+    assert observation["environment_state"].shape == (1, 7)
+    vec.close()
+
+
+@pytest.mark.parametrize(
+    "overrides, field_name",
+    [({"task": "AlohaStack-v0"}, "env.task"), ({"cameras": ["wrist"]}, "env.cameras"),
+     ({"cameras": []}, "env.cameras"), ({"observation_height": 0}, "env.observation_height")],
+)  # fmt: skip
+def test_bad_env_config_is_rejected(overrides, field_name):
+    with pytest.raises(ValueError, match=field_name):
+        AlohaFastEnv(**overrides)

@@ -1,0 +1,110 @@
+"""Scripted policies, the scripted-dataset recorder and its failure modes."""
+
+import json
+
+import numpy as np
+import pytest
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+import lerobot_meat.scripted_dataset as scripted_dataset
+from lerobot_meat.aloha_fast import FastAlohaEnv
+from lerobot_meat.scripted_dataset import RecordingConfig, record_scripted_dataset
+from lerobot_meat.scripted_policies import TransferCubeScript, run_scripted_episode
+
+
+def replay_max_reward(task: str, episode) -> int:
+    """Replay a scripted joint trajectory in gym-aloha's joint-space task (no cameras: physics only)."""
+    env = FastAlohaEnv(task, cameras=(), environment_state=True)
+    env.reset(seed=episode.seed)
+    return max(int(env.step(action)[1]) for action in episode.joint_actions)
+
+
+@pytest.mark.parametrize("seed", [0, 7, 23])
+def test_transfer_cube_script_succeeds_in_both_simulations(seed):
+    episode = run_scripted_episode("transfer_cube", seed)
+    assert episode.joint_actions.shape == (400, 14)
+    assert episode.success, f"end-effector rollout reached only stage {episode.rewards.max()}"
+    assert replay_max_reward("transfer_cube", episode) == 4
+
+
+def test_phases_follow_the_script_in_order():
+    episode = run_scripted_episode("transfer_cube", 0)
+    names = TransferCubeScript().phase_names
+    indices = [names.index(phase) for phase in episode.phases]
+    assert indices == sorted(indices) and set(indices) == set(range(len(names)))
+
+
+def test_episode_length_is_configurable():
+    episode = run_scripted_episode("insertion", 0, episode_length=120)
+    assert episode.joint_actions.shape == (120, 14) and len(episode.phases) == 120
+    assert episode.phases[0] == "approach" and episode.phases[-1] == "insert"
+    with pytest.raises(ValueError, match="task must be one of"):
+        run_scripted_episode("stacking", 0)
+
+
+def test_recorded_state_only_dataset_loads_with_phase_labels(tmp_path):
+    root = tmp_path / "tc"
+    summary = record_scripted_dataset(
+        RecordingConfig("transfer_cube", root, num_episodes=2, cameras=[], environment_state=True)
+    )
+    assert (summary["n_episodes"], summary["n_success"], summary["n_saved"]) == (2, 2, 2)
+    assert json.loads((root / "scripted_summary.json").read_text())["n_success"] == 2
+    dataset = LeRobotDataset("local/tc", root=root)
+    assert dataset.num_episodes == 2 and dataset.num_frames == 800 and dataset.fps == 50
+    assert set(dataset.features) >= {"observation.state", "action", "observation.environment_state",
+                                     "reward_stage", "phase_index"}  # fmt: skip
+    assert not any(key.startswith("observation.images") for key in dataset.features)
+    frames = dataset.hf_dataset.with_format("numpy")
+    phase = np.asarray(frames["phase_index"]).ravel()[:400]
+    stage = np.asarray(frames["reward_stage"]).ravel()[:400]
+    assert np.all(np.diff(phase) >= 0) and set(phase) == set(range(5))
+    assert np.all(np.diff(stage) >= 0) and stage[-1] == 4
+    assert dataset[0]["task"] == scripted_dataset.TASK_STRINGS["transfer_cube"]
+
+
+def test_recording_cameras_at_a_chosen_size(tmp_path):
+    root = tmp_path / "cams"
+    cfg = RecordingConfig("transfer_cube", root, num_episodes=1, cameras=["top", "angle"], image_height=24,
+                          image_width=32, episode_length=40, shadows=False)  # fmt: skip
+    record_scripted_dataset(cfg)
+    item = LeRobotDataset("local/cams", root=root)[10]
+    assert item["observation.images.top"].shape == (3, 24, 32)
+    assert item["observation.images.angle"].shape == (3, 24, 32)
+    assert item["observation.state"].shape == (14,) and item["action"].shape == (14,)
+
+
+def test_existing_root_is_refused_unless_overwrite(tmp_path):
+    root = tmp_path / "tc"
+    root.mkdir()
+    with pytest.raises(FileExistsError, match="--overwrite"):
+        RecordingConfig("transfer_cube", root)
+    with pytest.raises(SystemExit):
+        scripted_dataset.parse_args(["--task", "transfer_cube", "--root", str(root)])
+    RecordingConfig("transfer_cube", root, overwrite=True)  # allowed
+
+
+def test_bad_arguments_name_the_flag(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        scripted_dataset.parse_args(
+            ["--task", "transfer_cube", "--root", str(tmp_path / "x"), "--cameras", "wrist"]
+        )
+    assert "--cameras" in capsys.readouterr().err
+
+
+def test_an_interrupted_recording_leaves_no_dataset(tmp_path, monkeypatch):
+    root = tmp_path / "tc"
+    real = scripted_dataset.run_scripted_episode
+    calls = {"n": 0}
+
+    def crash_on_second(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt("simulated Ctrl-C")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(scripted_dataset, "run_scripted_episode", crash_on_second)
+    with pytest.raises(KeyboardInterrupt):
+        record_scripted_dataset(RecordingConfig("transfer_cube", root, num_episodes=3, cameras=[]))
+    assert not root.exists() and not root.with_name("tc.partial").exists()
+    with pytest.raises(Exception):  # noqa: B017 - nothing there to load
+        LeRobotDataset("local/tc", root=root)

@@ -1,0 +1,48 @@
+"""Stage-wise success (Table 1) from hand-written eval_info.json files."""
+
+import json
+
+import pytest
+
+from lerobot_meat.stage_success import aggregate_runs, main, max_rewards_from_eval_info, stage_rates
+
+
+def write_eval_info(path, max_rewards):
+    path.write_text(json.dumps({"per_task": [{"task_group": "aloha", "task_id": 0,
+                                               "metrics": {"max_rewards": max_rewards}}]}))  # fmt: skip
+    return path
+
+
+def test_stage_rates_count_episodes_reaching_each_stage():
+    assert stage_rates([0, 1, 2, 4, 4]) == {1: 0.8, 2: 0.6, 3: 0.4, 4: 0.4}
+    with pytest.raises(ValueError):
+        stage_rates([])
+
+
+def test_runs_aggregate_as_mean_and_sample_std(tmp_path):
+    runs = [max_rewards_from_eval_info(write_eval_info(tmp_path / f"{i}.json", r))
+            for i, r in enumerate([[4, 4, 2, 0], [4, 1, 1, 0]])]  # fmt: skip
+    table = aggregate_runs(runs, "transfer_cube")
+    touch, lift, transfer = (table["columns"][k] for k in ("Touch", "Lift", "Transfer"))
+    assert touch["per_run"] == [75.0, 75.0] and touch["std"] == 0.0
+    assert lift["per_run"] == [75.0, 25.0] and lift["mean"] == 50.0
+    assert lift["std"] == pytest.approx(35.355, abs=1e-3)  # sample std of 75, 25
+    assert transfer["mean"] == 37.5
+    insertion = aggregate_runs(runs, "insertion")
+    assert list(insertion["columns"]) == ["Grasp", "Contact", "Insert"]
+    assert insertion["columns"]["Contact"]["per_run"] == [50.0, 25.0]
+
+
+def test_cli_prints_markdown_and_writes_json(tmp_path, capsys):
+    a = write_eval_info(tmp_path / "a.json", [4, 3, 0])
+    b = write_eval_info(tmp_path / "b.json", [4, 4, 4])
+    main([str(a), str(b), "--task", "transfer_cube", "--label", "MEAT"])
+    out = capsys.readouterr().out
+    assert "| MEAT | 83.3 ± 23.6 | 83.3 ± 23.6 | 66.7 ± 47.1 |" in out
+    assert out.startswith("| model | Touch | Lift | Transfer |")
+    main([str(a), "--task", "insertion", "--format", "json", "--output", str(tmp_path / "t.json")])
+    assert json.loads((tmp_path / "t.json").read_text())["columns"]["Contact"]["mean"] == pytest.approx(
+        66.667, 1e-3
+    )
+    with pytest.raises(SystemExit):
+        main([str(tmp_path / "missing.json"), "--task", "insertion"])
