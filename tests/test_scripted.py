@@ -54,6 +54,7 @@ def test_recorded_state_only_dataset_loads_with_phase_labels(tmp_path):
     assert set(dataset.features) >= {"observation.state", "action", "observation.environment_state",
                                      "reward_stage", "phase_index"}  # fmt: skip
     assert not any(key.startswith("observation.images") for key in dataset.features)
+    assert dataset.features["phase_index"]["names"] == TransferCubeScript().phase_names
     frames = dataset.hf_dataset.with_format("numpy")
     phase = np.asarray(frames["phase_index"]).ravel()[:400]
     stage = np.asarray(frames["reward_stage"]).ravel()[:400]

@@ -5,7 +5,7 @@ joint trajectory is replayed in the joint-space task (`aloha_fast.FastAlohaEnv`,
 rewards) reset with the same seed; the replay's observations are what gets recorded. Per frame the dataset
 holds the cameras asked for, `observation.state` (14), `action` (14), optionally
 `observation.environment_state` (object poses), the reward stage reached so far (`reward_stage`) and the
-script's phase (`phase_index`, names in `scripted_summary.json` and `meta/phases.json`).
+script's phase (`phase_index`; the phase names are that feature's `names` and are in `scripted_summary.json`).
 
 The dataset is written to `<root>.partial` and renamed to `<root>` only once it is complete, so an interrupted
 run never leaves a dataset that loads as complete.
@@ -78,7 +78,8 @@ def dataset_features(cfg: RecordingConfig) -> dict:
         "observation.state": {"dtype": "float32", "shape": (14,), "names": list(JOINTS)},
         "action": {"dtype": "float32", "shape": (14,), "names": list(ACTIONS)},
         "reward_stage": {"dtype": "int64", "shape": (1,), "names": None},
-        "phase_index": {"dtype": "int64", "shape": (1,), "names": None},
+        # the feature's names are the phase names, so tools can label phase_index without this module
+        "phase_index": {"dtype": "int64", "shape": (1,), "names": SCRIPTS[cfg.task]().phase_names},
     }
     for camera in cfg.cameras:
         features[f"observation.images.{camera}"] = {
@@ -148,7 +149,6 @@ def record_scripted_dataset(cfg: RecordingConfig) -> dict:
         }
         if summary["n_saved"] == 0:
             raise RuntimeError(f"no episode was saved ({summary['n_success']} successes); nothing to write")
-        (partial / "meta" / "phases.json").write_text(json.dumps(phase_names))
         (partial / "scripted_summary.json").write_text(json.dumps(summary, indent=2))
         if cfg.root.exists():
             shutil.rmtree(cfg.root)
