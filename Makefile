@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
 
-.PHONY: test test-fast lint
+.PHONY: test test-fast lint demo
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -23,3 +23,7 @@ test: lint
 # Without the slow subprocess / simulation tests.
 test-fast: $(VENV)/.installed
 	HF_HUB_OFFLINE=1 $(BIN)/python -m pytest -q -m "not slow"
+
+# Scripted demos -> lerobot-train MEAT -> lerobot-eval on aloha_fast -> stage-wise table (CPU, offline).
+demo: $(VENV)/.installed
+	BIN=$(BIN) bash examples/demo.sh

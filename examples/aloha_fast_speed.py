@@ -1,0 +1,64 @@
+"""Steps per second of gym-aloha vs aloha_fast, one process, the same seed and actions.
+
+    MUJOCO_GL=egl .venv/bin/python examples/aloha_fast_speed.py --steps 100
+
+Also checks that aloha_fast's top-camera frames equal gym-aloha's at 480x640 (shadows on).
+"""
+
+import argparse
+import json
+import time
+
+import gym_aloha  # noqa: F401
+import gymnasium as gym
+import numpy as np
+
+import lerobot_meat  # noqa: F401
+
+
+def steps_per_second(env: gym.Env, actions: np.ndarray, seed: int) -> tuple[float, list[np.ndarray]]:
+    env.reset(seed=seed)
+    frames = []
+    start = time.perf_counter()
+    for action in actions:
+        observation = env.step(action)[0]
+        frames.append(observation.get("pixels", {}).get("top"))
+    return len(actions) / (time.perf_counter() - start), frames
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--steps", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    reference = gym.make("gym_aloha/AlohaTransferCube-v0", obs_type="pixels_agent_pos")
+    start_pos = reference.reset(seed=args.seed)[0]["agent_pos"]
+    rng = np.random.default_rng(0)
+    actions = (start_pos + rng.normal(0, 0.02, (args.steps, 14))).astype(np.float32)
+    variants = {
+        "gym-aloha (3 cameras rendered, 480x640)": reference,
+        "aloha_fast top 480x640": gym.make("lerobot_meat/AlohaTransferCube-v0"),
+        "aloha_fast top 480x640, no shadows": gym.make("lerobot_meat/AlohaTransferCube-v0", shadows=False),
+        "aloha_fast top 96x128, no shadows": gym.make(
+            "lerobot_meat/AlohaTransferCube-v0", observation_height=96, observation_width=128, shadows=False
+        ),
+        "aloha_fast state + object poses (no camera)": gym.make(
+            "lerobot_meat/AlohaTransferCube-v0", cameras=(), environment_state=True
+        ),
+    }
+    results, frames = {}, {}
+    for name, env in variants.items():
+        results[name], frames[name] = steps_per_second(env, actions, args.seed)
+    reference_frames = frames["gym-aloha (3 cameras rendered, 480x640)"]
+    fast_frames = frames["aloha_fast top 480x640"]
+    equal = all(np.array_equal(a, b) for a, b in zip(reference_frames, fast_frames, strict=True))
+    base = results["gym-aloha (3 cameras rendered, 480x640)"]
+    print("| env | steps/s | speed-up |\n|---|---|---|")
+    for name, rate in results.items():
+        print(f"| {name} | {rate:.1f} | {rate / base:.1f}x |")
+    print(f"\ntop-camera frames identical to gym-aloha at 480x640 over {args.steps} steps: {equal}")
+    print(json.dumps({"steps": args.steps, "steps_per_second": results, "frames_equal": equal}))
+
+
+if __name__ == "__main__":
+    main()
