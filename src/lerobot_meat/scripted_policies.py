@@ -29,6 +29,8 @@ START_MOCAP = {
     "left": np.array([-0.31718881, 0.5, 0.29525084]),
     "right": np.array([0.31718881, 0.5, 0.29525084]),
 }
+# Shoulder (waist axis) positions in the xy plane, where each arm's reach is centred.
+SHOULDER_XY = {"left": np.array([-0.469, 0.5]), "right": np.array([0.469, 0.5])}
 # Finger midpoint relative to the mocap body at the start orientation, measured in this simulator.
 FINGER_OFFSET = {"left": np.array([-0.0419, 0.0, 0.0204]), "right": np.array([0.0419, 0.0, 0.0204])}
 
@@ -37,6 +39,11 @@ def quat_about(axis: str, degrees: float) -> np.ndarray:
     """(w, x, y, z) quaternion of a rotation about a world axis ("x", "y" or "z")."""
     x, y, z, w = Rotation.from_euler(axis, degrees, degrees=True).as_quat()
     return np.array([w, x, y, z])
+
+
+def quat_wxyz(rotation: Rotation) -> np.ndarray:
+    """(w, x, y, z) quaternion of a scipy rotation."""
+    return np.roll(rotation.as_quat(), 1)
 
 
 def rotation_matrix(quat: np.ndarray) -> np.ndarray:
@@ -204,10 +211,12 @@ class TransferCubeScript(ScriptedPolicy):
 class InsertionScript(ScriptedPolicy):
     """Right arm picks the peg, left arm the socket; both lift to the centre and the peg is pushed in.
 
-    Long objects squeezed between the flat fingers turn to lie along the fingers, so after the lift both
-    grippers level out (tilt 0), which levels the peg and socket. The insertion is closed-loop on the objects'
-    poses: the right arm moves so the peg tip follows a point on the socket's axis, and only advances into the
-    socket while the tip is within `tolerance` of that axis.
+    Each gripper picks tilted `pick_tilt` down and yawed into its arm's natural plane (see `natural_yaw`),
+    with the pad tips (not the finger midpoint) centred on the object. The pads then hold the object nearly
+    rigidly in the gripper's frame, so the grippers keep the pick tilt while transporting (the objects stay
+    level); the peg's weak torsional friction (0.005 m) lets it pitch a little, which `level_gain` feeds
+    back. The insertion is closed-loop on the objects' poses: the right arm moves so the peg tip follows a
+    point on the socket's axis, and only advances into the socket while the tip is within `tolerance` of it.
     """
 
     task = "insertion"
@@ -218,31 +227,53 @@ class InsertionScript(ScriptedPolicy):
     peg_half_length = socket_half_length = 0.06
     standoff = 0.03  # peg tip distance outside the socket mouth while aligning
     insert_depth = 0.05  # how far the tip goes past the mouth (the pin starts 0.02 inside)
-    pick_height = {"right": 0.025, "left": 0.015}  # finger midpoint above the object's centre when closing
-    level_gain = 0.01  # degrees of gripper pitch per degree of object pitch per step
+    # Finger midpoint relative to the object's centre when closing, (x, z). With the gripper tilted 60 degrees
+    # down, the pad tips sit 0.053 below and 0.03 in front of the midpoint: these put the tips ~8 mm above the
+    # table (pads dragging on the table stall the fingers' closing) and centre the pads' overlap on the object
+    # (the midpoint stays 0.03 on the arm's own side: +x for the right arm, -x for the left).
+    pick_offset = {"right": np.array([0.03, 0.0, 0.05]), "left": np.array([-0.03, 0.0, 0.04])}
+    pick_tilt = 60  # degrees the fingers point below horizontal when picking
+    level_gain = 0.03  # degrees of gripper pitch per degree of object pitch per step
     tolerance = 0.004
     insert_speed = 0.0005  # metres per step
     object_gain = 0.05
 
     def __init__(self):
         super().__init__()
-        self.pick_quat = {"right": quat_about("y", -60), "left": quat_about("y", 60)}
-        self.level_quat = {"right": IDENTITY_QUAT, "left": IDENTITY_QUAT}
         self.depth = self.standoff
         self.correction = np.zeros(3)
+
+    @staticmethod
+    def natural_yaw(arm: str, target: np.ndarray) -> float:
+        """Yaw (degrees about z) of the vertical plane through the arm's shoulder and `target`.
+
+        The arm's waist turns the gripper into that plane and the soft mocap weld barely yaws it back, so the
+        script asks for this yaw instead of fighting it: the pads then land where they are aimed.
+        """
+        dx, dy = target[:2] - SHOULDER_XY[arm]
+        if arm == "right":  # the right gripper points along -x at yaw 0
+            dx, dy = -dx, -dy
+        return float(np.degrees(np.arctan2(dy, dx)))
 
     def plan(self, env_state: np.ndarray) -> None:
         peg, socket = env_state[:3].copy(), env_state[7:10].copy()
         peg[2], socket[2] = 0.01, 0.022  # resting heights
         peg_meet = self.socket_meet + [self.peg_half_length + self.socket_half_length + self.standoff, 0, 0]
-        for arm, obj, meet in (("right", peg, peg_meet), ("left", socket, self.socket_meet)):
-            pick, level = self.pick_quat[arm], self.level_quat[arm]
+        for arm, obj, obj_meet in (("right", peg, peg_meet), ("left", socket, self.socket_meet)):
+            yaw = Rotation.from_euler("z", self.natural_yaw(arm, obj), degrees=True)
+            down = self.pick_tilt if arm == "left" else -self.pick_tilt  # both arms tilt their fingers down
+            tilt = Rotation.from_euler("y", down, degrees=True)
+            pick = quat_wxyz(yaw * tilt)
+            # The pads hold the object rigidly in the gripper's frame, so keeping the pick tilt (without the
+            # yaw: both arms meet in front of their shoulders) keeps the object level and at pick_offset.
+            level = quat_wxyz(tilt)
+            meet = obj_meet + self.pick_offset[arm]
             start = START_MOCAP[arm] + FINGER_OFFSET[arm]
-            grasp = obj + [0, 0, self.pick_height[arm]]
+            grasp = obj + yaw.apply(self.pick_offset[arm])
             self.plans[arm] = ArmPlan(
                 [
                     Waypoint(0, start, IDENTITY_QUAT, 0),
-                    Waypoint(90, obj + [0, 0, 0.08], pick, 1),
+                    Waypoint(90, grasp + [0, 0, 0.04], pick, 1),
                     Waypoint(130, grasp, pick, 1),
                     Waypoint(150, grasp, pick, 0),
                     Waypoint(160, grasp, pick, 0),
@@ -252,7 +283,7 @@ class InsertionScript(ScriptedPolicy):
         self.depth = self.standoff
         self.correction = np.zeros(3)
         self._meet = {arm: self.plans[arm].waypoints[-1] for arm in ARMS}
-        self.pitch = {arm: 0.0 for arm in ARMS}
+        self.pitch = {"left": self.pick_tilt, "right": -self.pick_tilt}
 
     def replan(self, step: int, env_state: np.ndarray) -> None:
         if step < 240:
