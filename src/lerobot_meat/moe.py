@@ -147,15 +147,26 @@ class SparseMoE(nn.Module):
         gate_weights = router_probs.gather(-1, expert_indices)
         gate_weights = gate_weights / gate_weights.sum(dim=-1, keepdim=True)  # (T, K)
 
-        out = torch.zeros_like(tokens)
-        for expert_id, expert in enumerate(self.experts):
-            token_ids, slot = torch.where(expert_indices == expert_id)
+        # The shared expert sees every token, so its output is the buffer the routed experts add into (no
+        # zero-filled buffer, no extra (T, D) add); in-place adds are fine, addmm does not save its output.
+        # `.to` keeps the accumulator in the input dtype under autocast (a no-op otherwise).
+        if self.shared_expert is not None:
+            out = self.shared_expert(tokens).to(tokens.dtype)
+        else:
+            out = torch.zeros_like(tokens)
+        # Group the T*K (token, slot) pairs by expert with one stable sort, instead of one boolean scan and
+        # one host sync (nonzero) per expert: order[i] = t * K + k, sorted by chosen expert.
+        order = expert_indices.flatten().argsort(stable=True)
+        tokens_per_expert = torch.bincount(expert_indices.flatten(), minlength=self.n_experts).tolist()
+        token_ids_per_expert = (order // self.top_k).split(tokens_per_expert)  # (T_e,) each
+        gates_per_expert = gate_weights.flatten()[order].split(tokens_per_expert)  # (T_e,) each
+        for expert, token_ids, gates in zip(
+            self.experts, token_ids_per_expert, gates_per_expert, strict=True
+        ):
             # Also runs with no token: the empty matmul keeps this expert in the autograd graph (zero grads),
             # so DDP never finds an unused parameter.
-            weighted = expert(tokens[token_ids]) * gate_weights[token_ids, slot, None]
+            weighted = expert(tokens.index_select(0, token_ids)) * gates[:, None]  # (T_e, D)
             out.index_add_(0, token_ids, weighted.to(out.dtype))
-        if self.shared_expert is not None:
-            out = out + self.shared_expert(tokens)
 
         self.last_routing = RoutingDecision(
             stack=self.stack,

@@ -1,0 +1,155 @@
+"""The benchmark's --quick mode end to end on tiny dims, and its FLOP accounting. No timing is asserted."""
+
+import json
+import math
+
+import pytest
+import torch
+
+from lerobot_meat import benchmark
+from lerobot_meat.benchmark import MEMORY_FIELDS, MODEL_FIELDS, MODEL_NAMES, STAT_FIELDS
+
+TIMED_FIELDS = ("chunk_latency_ms", "select_action_ms_per_step", "select_action_max_step_ms", "train_step_ms")
+RATIO_FIELDS = (
+    "chunk_latency",
+    "select_action_per_step",
+    "train_step",
+    "params_total",
+    "params_active_per_token",
+    "chunk_gflops",
+    "train_peak_memory",
+)
+
+
+@pytest.fixture(scope="module")
+def quick_results() -> dict:
+    return benchmark.run_benchmark(benchmark.quick_settings())
+
+
+def check_model_entries(results: dict, repetitions: int) -> None:
+    """Every model has every field, with plausible values (positive, finite; None only where documented)."""
+    assert set(results["models"]) == set(MODEL_NAMES)
+    for name, model in results["models"].items():
+        missing = set(MODEL_FIELDS) - set(model)
+        assert not missing, f"{name} lacks {missing}"
+        for key in TIMED_FIELDS:
+            stats = model[key]
+            assert set(STAT_FIELDS) <= set(stats), (name, key)
+            assert stats["n"] == len(stats["samples"]) == repetitions
+            assert all(math.isfinite(v) and v > 0 for v in stats["samples"]), (name, key)
+            assert stats["min"] <= stats["q25"] <= stats["median"] <= stats["q75"] <= stats["max"]
+        assert set(MEMORY_FIELDS) <= set(model["memory"]), name
+        assert model["memory"]["weights_mb"] > 0
+        assert model["memory"]["train_peak_mb"] >= model["memory"]["weights_mb"]
+        assert model["memory"]["optimizer_state_mb"] > 0  # AdamW state exists after the warm-up steps
+        assert model["params_total"] >= model["params_active_per_token"] > 0
+        assert model["chunk_gflops"] > 0 and model["control_rate_hz"] > 0
+        if name == "diffusion":  # no transformer FFN to count
+            assert model["ffn_macs_per_token"] is None and model["ffn_macs_per_token_per_layer"] is None
+            assert model["chunk_length"] == model["config"]["n_action_steps"]
+        else:
+            assert model["ffn_macs_per_token"] > 0
+            assert model["chunk_length"] == model["config"]["chunk_size"]
+    meat = results["models"]["meat"]
+    assert meat["params_active_per_token"] < meat["params_total"]  # 2 of 4 experts skipped per token
+    assert set(results["ratios"]) == {"meat/act", "meat/dense_act", "diffusion/meat"}
+    for ratios in results["ratios"].values():
+        assert set(RATIO_FIELDS) <= set(ratios)
+        assert all(math.isfinite(value) and value > 0 for value in ratios.values())
+
+
+def test_quick_run_has_every_field_for_every_model(quick_results):
+    settings = quick_results["settings"]
+    assert settings["quick"] and settings["repetitions"] == 2
+    check_model_entries(quick_results, repetitions=2)
+    assert quick_results["tokens"] == {"encoder": 3, "decoder": 10}  # 32x32 image -> 1x1 feature map
+    layer = quick_results["layer"]
+    assert len(layer["cases"]) == 2 * 2 * 2  # batches {1, 2} x {decoder, encoder} x {inference, fwd+bwd}
+    for case in layer["cases"]:
+        assert case["ratio"] > 0 and set(STAT_FIELDS) <= set(case["moe_ms"]) and case["moe_ms"]["n"] == 2
+    assert [case["tokens"] for case in layer["cases"][::2]] == [10, 3, 20, 6]
+    # Layer cases + MEAT/dense chunk and train + Diffusion/MEAT chunk; `met` is computed, never asserted.
+    assert len(quick_results["targets"]) == 8 + 3
+    assert all(isinstance(target["met"], bool) for target in quick_results["targets"])
+    json.dumps(quick_results)  # JSON-serializable as is
+    report = benchmark.markdown_report(quick_results)
+    assert "QUICK MODE" in report
+    for label in (
+        "| MEAT |",
+        "| ACT |",
+        "| Dense ACT (FLOP-matched) |",
+        "| Diffusion Policy |",
+        "| meat/act |",
+    ):
+        assert label in report
+
+
+def test_flop_matched_dense_model_has_meat_active_ffn_flops(quick_results):
+    """Counted (FlopCounterMode over real forwards), layer by layer and in total, not computed by formula."""
+    meat, act, dense = (quick_results["models"][name] for name in ("meat", "act", "dense_act"))
+    assert dense["config"]["dim_feedforward"] == 3 * meat["config"]["dim_feedforward"]
+    assert dense["ffn_macs_per_token_per_layer"] == meat["ffn_macs_per_token_per_layer"]
+    assert dense["ffn_macs_per_token"] == meat["ffn_macs_per_token"]
+    # ACT has one expert's width: a third of the active FFN work.
+    assert act["ffn_macs_per_token"] * 3 == meat["ffn_macs_per_token"]
+    # A dense FFN does D*F + F*D MACs per token: the counter agrees with that definition.
+    dim, ff = dense["config"]["dim_model"], dense["config"]["dim_feedforward"]
+    assert dense["ffn_macs_per_token_per_layer"][0] == 2 * dim * ff
+    # The router is counted apart and is not FFN work; the dense model has none.
+    assert meat["router_macs_per_token"] > 0 and dense["router_macs_per_token"] == 0
+    layer_macs = quick_results["layer"]["macs_per_token"]
+    assert layer_macs["moe"] == layer_macs["dense"] and layer_macs["moe_router"] > 0
+
+
+@pytest.mark.parametrize("top_k,n_shared", [(1, 0), (2, 0), (3, 1)])
+def test_flop_match_holds_for_other_routings_and_a_skewed_router(top_k, n_shared):
+    settings = benchmark.quick_settings(moe=dict(n_experts=4, top_k=top_k, n_shared_experts=n_shared))
+    meat = benchmark.build_policy("meat", settings)
+    dense = benchmark.build_policy("dense_act", settings)
+    assert dense.config.dim_feedforward == settings.transformer_dims["dim_feedforward"] * (top_k + n_shared)
+    for moe in meat.moe_modules():  # almost every token to experts 0.. top_k-1: counts must not change
+        moe.expert_bias.copy_(torch.tensor([30.0, 20.0, 10.0, 0.0]))
+    meat_macs, dense_macs = benchmark.policy_ffn_macs(meat), benchmark.policy_ffn_macs(dense)
+    assert meat_macs["per_layer"] == dense_macs["per_layer"]
+    assert len(meat_macs["per_layer"]) == 3  # VAE encoder, encoder, decoder: one layer each
+
+
+def test_cli_main_writes_json_and_markdown(tmp_path, capsys):
+    output = tmp_path / "out" / "bench.json"
+    assert benchmark.main(["--quick", "--no-progress", "--profile", "--output", str(output)]) == 0
+    results = json.loads(output.read_text())
+    check_model_entries(results, repetitions=2)
+    assert "layer" in results and results["targets"]
+    # --profile: op tables for MEAT and the dense ACT (chunk + training step) and for both layers.
+    assert set(results["profile"]) == {"meat", "dense_act"}
+    assert results["profile"]["meat"]["train_step"]["ops"][0]["self_ms"] > 0
+    assert set(results["layer"]["profile"]) == {
+        f"{layer}_{mode}" for layer in ("moe", "dense") for mode in ("inference", "forward_backward")
+    }
+    markdown = output.with_suffix(".md").read_text()
+    assert (
+        "| Dense ACT (FLOP-matched) |" in markdown
+        and "MoE / dense" in markdown
+        and "| meat chunk |" in markdown
+    )
+    assert "| MEAT |" in capsys.readouterr().out
+
+
+def test_cli_layer_only_and_flags(tmp_path):
+    output = tmp_path / "layer.json"
+    argv = ["--quick", "--layer", "--layer-batches", "1", "3", "--layer-repetitions", "3", "--no-progress"]
+    assert benchmark.main([*argv, "--output", str(output), "--markdown", str(tmp_path / "layer.md")]) == 0
+    results = json.loads(output.read_text())
+    assert "models" not in results
+    assert sorted({case["batch"] for case in results["layer"]["cases"]}) == [1, 3]
+    assert all(case["moe_ms"]["n"] == 3 for case in results["layer"]["cases"])
+    assert (tmp_path / "layer.md").exists()
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_quick_run_on_cuda():
+    results = benchmark.run_benchmark(benchmark.quick_settings(device="cuda"))
+    check_model_entries(results, repetitions=2)
+    assert all(
+        model["memory"]["source"] == "cuda_max_memory_allocated" for model in results["models"].values()
+    )
