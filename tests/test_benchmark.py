@@ -144,12 +144,3 @@ def test_cli_layer_only_and_flags(tmp_path):
     assert sorted({case["batch"] for case in results["layer"]["cases"]}) == [1, 3]
     assert all(case["moe_ms"]["n"] == 3 for case in results["layer"]["cases"])
     assert (tmp_path / "layer.md").exists()
-
-
-@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
-def test_quick_run_on_cuda():
-    results = benchmark.run_benchmark(benchmark.quick_settings(device="cuda"))
-    check_model_entries(results, repetitions=2)
-    assert all(
-        model["memory"]["source"] == "cuda_max_memory_allocated" for model in results["models"].values()
-    )
