@@ -29,8 +29,13 @@ TINY_POLICY_FLAGS = [
 ]
 
 
-def write_tiny_dataset(root: Path, n_episodes: int = 2, episode_length: int = 20, seed: int = 0) -> Path:
-    """A real LeRobotDataset (images in parquet, no video) with one top camera and 14-d state/action."""
+def write_tiny_dataset(
+    root: Path, n_episodes: int = 2, episode_length: int = 20, seed: int = 0, phases: list[str] | None = None
+) -> Path:
+    """A real LeRobotDataset (images in parquet, no video) with one top camera and 14-d state/action.
+
+    With `phases`, frames also get a `phase_index` column (names = `phases`) that walks through them in order.
+    """
     rng = np.random.default_rng(seed)
     features = {
         "observation.images.top": {
@@ -41,19 +46,22 @@ def write_tiny_dataset(root: Path, n_episodes: int = 2, episode_length: int = 20
         "observation.state": {"dtype": "float32", "shape": (STATE_DIM,), "names": None},
         "action": {"dtype": "float32", "shape": (STATE_DIM,), "names": None},
     }
+    if phases:
+        features["phase_index"] = {"dtype": "int64", "shape": (1,), "names": list(phases)}
     dataset = LeRobotDataset.create(
         repo_id="local/tiny", fps=50, features=features, root=root, use_videos=False
     )
     for _ in range(n_episodes):
-        for _ in range(episode_length):
-            dataset.add_frame(
-                {
-                    "observation.images.top": rng.integers(0, 256, IMAGE_SHAPE, dtype=np.uint8),
-                    "observation.state": rng.standard_normal(STATE_DIM).astype(np.float32),
-                    "action": rng.standard_normal(STATE_DIM).astype(np.float32),
-                    "task": "transfer the cube",
-                }
-            )
+        for t in range(episode_length):
+            frame = {
+                "observation.images.top": rng.integers(0, 256, IMAGE_SHAPE, dtype=np.uint8),
+                "observation.state": rng.standard_normal(STATE_DIM).astype(np.float32),
+                "action": rng.standard_normal(STATE_DIM).astype(np.float32),
+                "task": "transfer the cube",
+            }
+            if phases:
+                frame["phase_index"] = np.array([t * len(phases) // episode_length])
+            dataset.add_frame(frame)
         dataset.save_episode()
     dataset.finalize()
     return root

@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
+from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 from PIL import Image
 
-from helpers import IMAGE_SHAPE, STATE_DIM, tiny_config
+from helpers import IMAGE_SHAPE, STATE_DIM, tiny_config, write_tiny_dataset
 from lerobot_meat import MEATPolicy, make_meat_pre_post_processors
 from lerobot_meat.routing import report
 from lerobot_meat.routing.recorder import (
@@ -289,35 +289,8 @@ def test_comparison_report_puts_models_side_by_side(tmp_path):
 
 # --- CLI end to end ------------------------------------------------------------------------------------
 def write_phase_dataset(root: Path, n_episodes: int = 2, episode_length: int = 12) -> Path:
-    """A real LeRobotDataset like tests/helpers.py's, plus a per-frame `phase_index` column with names."""
-    rng = np.random.default_rng(0)
-    features = {
-        "observation.images.top": {
-            "dtype": "image",
-            "shape": IMAGE_SHAPE,
-            "names": ["height", "width", "channels"],
-        },
-        "observation.state": {"dtype": "float32", "shape": (STATE_DIM,), "names": None},
-        "action": {"dtype": "float32", "shape": (STATE_DIM,), "names": None},
-        "phase_index": {"dtype": "int64", "shape": (1,), "names": PHASES},
-    }
-    dataset = LeRobotDataset.create(
-        repo_id="local/phases", fps=50, features=features, root=root, use_videos=False
-    )
-    for _ in range(n_episodes):
-        for t in range(episode_length):
-            dataset.add_frame(
-                {
-                    "observation.images.top": rng.integers(0, 256, IMAGE_SHAPE, dtype=np.uint8),
-                    "observation.state": rng.standard_normal(STATE_DIM).astype(np.float32),
-                    "action": rng.standard_normal(STATE_DIM).astype(np.float32),
-                    "phase_index": np.array([t * len(PHASES) // episode_length]),
-                    "task": "transfer the cube",
-                }
-            )
-        dataset.save_episode()
-    dataset.finalize()
-    return root
+    """tests/helpers.py's tiny dataset plus a per-frame `phase_index` column with names."""
+    return write_tiny_dataset(root, n_episodes, episode_length, phases=list(PHASES))
 
 
 def save_checkpoint(dataset_root: Path, out: Path, seed: int, **overrides) -> Path:

@@ -23,6 +23,7 @@ from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator
 
 from lerobot_meat.routing.metrics import (
+    LAYER_METRIC_KEYS,
     dominant_experts,
     layer_statistics,
     model_mean,
@@ -197,19 +198,7 @@ def table3_markdown(results: dict[str, dict], task: str = "") -> str:
 def layer_rows(result: dict) -> list[dict]:
     """One row per layer (and a first "Mean" row) with every per-layer figure, usages in percent."""
     n = result["n_experts"]
-    keys = (
-        "normalized_entropy",
-        "effective_experts",
-        "kl_to_uniform",
-        "cv",
-        "gini",
-        "nn_agreement",
-        "random_agreement",
-        "lift",
-        "nn_cosine",
-        "phase_nmi",
-        "switch_rate",
-    )
+    keys = LAYER_METRIC_KEYS
     rows = []
     mean = result["mean"]
     rows.append(
