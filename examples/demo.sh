@@ -7,7 +7,7 @@
 set -euo pipefail
 BIN=${BIN:-.venv/bin}
 OUT=${OUT:-outputs/demo}
-STEPS=${STEPS:-1500}
+STEPS=${STEPS:-2000}
 EPISODES=${EPISODES:-50}
 EVAL_EPISODES=${EVAL_EPISODES:-20}
 export HF_HUB_OFFLINE=1 MUJOCO_GL=${MUJOCO_GL:-egl}
