@@ -1,7 +1,7 @@
 # CPU-scale plan: scripted Transfer Cube, the setup of examples/demo.sh (robot state + object pose, no
 # camera, so training needs no ResNet and evaluation no rendering), 4 models x 3 seeds, 50 eval episodes.
 #   .venv/bin/python -m lerobot_meat.experiment run examples/plans/cpu_transfer_cube.yaml
-# Not calibrated yet: 1500 steps / batch 16 / dim 128 are the demo's values, not a measured "smallest
+# Not calibrated yet: 2000 steps / batch 16 / dim 128 are the demo's values, not a measured "smallest
 # setting at which ACT reliably succeeds" (issue 6, step 3). Calibrate first with
 #   ... run examples/plans/cpu_transfer_cube.yaml --only 'transfer_cube/act/*'
 # and raise train.steps until ACT's Transfer success is clearly non-zero.
@@ -18,7 +18,7 @@ dataset:
   seed: 0                   # episode i uses seed i: the scripted demos are the same for every model
   shadows: false            # nothing is rendered without cameras; kept false for speed if one is added
 train:
-  steps: 1500
+  steps: 2000
   batch_size: 16
   num_workers: 0
   log_freq: 100
