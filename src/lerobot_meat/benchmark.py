@@ -107,17 +107,17 @@ RATIO_PAIRS = {
 }
 TEMPORAL_ENSEMBLE_COEFF = 0.01  # ACT's original value, also the paper's deployment setting
 
-# The paper's Table 11 transformer dims. ACTConfig's defaults already match except n_decoder_layers (1).
-PAPER_TRANSFORMER_DIMS: dict[str, Any] = dict(
-    dim_model=512,
-    n_heads=8,
-    dim_feedforward=3200,
-    n_encoder_layers=4,
-    n_decoder_layers=7,
-    n_vae_encoder_layers=4,
-    latent_dim=32,
-)
-PAPER_MOE: dict[str, Any] = dict(n_experts=4, top_k=2, n_shared_experts=1)
+# The paper's Table 11 dims are MEATConfig's defaults; ACT and the dense baseline get the same values
+# (ACTConfig's own default n_decoder_layers is 1).
+_MEAT_DEFAULTS = MEATConfig.__dataclass_fields__
+PAPER_TRANSFORMER_DIMS: dict[str, Any] = {
+    name: _MEAT_DEFAULTS[name].default
+    for name in ("dim_model", "n_heads", "dim_feedforward", "n_encoder_layers", "n_decoder_layers",
+                 "n_vae_encoder_layers", "latent_dim")
+}  # fmt: skip
+PAPER_MOE: dict[str, Any] = {
+    name: _MEAT_DEFAULTS[name].default for name in ("n_experts", "top_k", "n_shared_experts")
+}
 # --quick: tiny dims so the whole benchmark runs in seconds (smoke tests, not figures).
 QUICK_TRANSFORMER_DIMS: dict[str, Any] = dict(
     dim_model=32,
