@@ -19,12 +19,13 @@ def replay_max_reward(task: str, episode) -> int:
     return max(int(env.step(action)[1]) for action in episode.joint_actions)
 
 
+@pytest.mark.parametrize("task", ["transfer_cube", "insertion"])
 @pytest.mark.parametrize("seed", [0, 7, 23])
-def test_transfer_cube_script_succeeds_in_both_simulations(seed):
-    episode = run_scripted_episode("transfer_cube", seed)
-    assert episode.joint_actions.shape == (400, 14)
-    assert episode.success, f"end-effector rollout reached only stage {episode.rewards.max()}"
-    assert replay_max_reward("transfer_cube", episode) == 4
+def test_scripts_succeed_and_their_joint_trajectories_replay(task, seed):
+    episode = run_scripted_episode(task, seed)
+    assert episode.joint_actions.shape == ({"transfer_cube": 400, "insertion": 500}[task], 14)
+    assert episode.success, f"{task} seed {seed}: scripted rollout reached only stage {episode.rewards.max()}"
+    assert replay_max_reward(task, episode) == 4
 
 
 def test_phases_follow_the_script_in_order():

@@ -88,11 +88,21 @@ class EndEffectorTracker:
 
     The mocap weld is soft and the arms sag under gravity and contact, so an integral term on the measured
     finger-midpoint error is added to the commanded position (clipped, so a blocked finger cannot wind it up).
+
+    While the wrist is nearly straight the forearm-roll and wrist-rotate axes are almost collinear, so the
+    weld lets those two joints drift in opposite directions (seen: +3.4 / -3.2 rad) until one reaches its
+    limit and the gripper can no longer pitch as asked. A weak spring (`roll_stiffness` N m/rad,
+    `roll_damping` N m s/rad) pulls the forearm roll toward 0: a bias in the arm's redundant direction only,
+    the weld still sets the pose.
     """
 
-    def __init__(self, gain: float = 0.05, clip: float = 0.06):
+    def __init__(
+        self, gain: float = 0.05, clip: float = 0.06, roll_stiffness: float = 3.0, roll_damping: float = 0.1
+    ):
         self.gain = gain
         self.clip = clip
+        self.roll_stiffness = roll_stiffness
+        self.roll_damping = roll_damping
         self.integral = {arm: np.zeros(3) for arm in ARMS}
 
     @staticmethod
@@ -100,9 +110,13 @@ class EndEffectorTracker:
         names = (f"vx300s_{arm}/10_left_gripper_finger", f"vx300s_{arm}/10_right_gripper_finger")
         return (physics.named.data.geom_xpos[names[0]] + physics.named.data.geom_xpos[names[1]]) / 2
 
-    def command(self, physics, arm: str, target: Waypoint) -> np.ndarray:
-        """(8,) mocap command for one arm: position (3), quaternion (4), gripper (1)."""
-        error = target.fingers - self.finger_midpoint(physics, arm)
+    def command(self, ik_physics, measured_physics, arm: str, target: Waypoint) -> np.ndarray:
+        """(8,) mocap command for one arm of `ik_physics` (the end-effector model): position (3), quaternion
+        (4), gripper (1), corrected by where the fingers of `measured_physics` are."""
+        roll = f"vx300s_{arm}/forearm_roll"
+        data = ik_physics.named.data
+        data.qfrc_applied[roll] = -self.roll_stiffness * data.qpos[roll] - self.roll_damping * data.qvel[roll]
+        error = target.fingers - self.finger_midpoint(measured_physics, arm)
         self.integral[arm] = np.clip(self.integral[arm] + self.gain * error, -self.clip, self.clip)
         mocap = target.fingers - rotation_matrix(target.quat) @ FINGER_OFFSET[arm] + self.integral[arm]
         return np.concatenate([mocap, target.quat, [target.gripper]])
@@ -118,6 +132,9 @@ class ScriptedPolicy(abc.ABC):
     task: str
     nominal_length: int
     phases: tuple[tuple[str, int], ...]  # (name, last step of the phase), in order
+    # Which simulation the closed-loop hooks read: "end_effector" (the mocap model that serves as the inverse
+    # kinematics, objects included) or "joint" (the joint-space env that executes and is recorded).
+    feedback: str = "end_effector"
 
     def __init__(self):
         self.plans: dict[str, ArmPlan] = {}
@@ -221,11 +238,16 @@ class InsertionScript(ScriptedPolicy):
 
     task = "insertion"
     nominal_length = 500
+    # Millimetre insertion does not survive the small differences between the two simulations (measured:
+    # 40/50 replayed successes when closing the loop on the mocap model, with 49/50 there), so the loop is
+    # closed on the joint-space env itself.
+    feedback = "joint"
     phases = (("approach", 130), ("grasp", 160), ("transport", 240), ("align", 300), ("insert", 500))
 
-    socket_meet = np.array([-0.1, 0.5, 0.25])
+    socket_meet = np.array([-0.1, 0.5, 0.12])
+    transport_end, align_end = 240, 300  # steps: the objects reach the meeting point; insertion may start
     peg_half_length = socket_half_length = 0.06
-    standoff = 0.03  # peg tip distance outside the socket mouth while aligning
+    standoff = 0.045  # peg tip distance outside the socket mouth while aligning
     insert_depth = 0.05  # how far the tip goes past the mouth (the pin starts 0.02 inside)
     # Finger midpoint relative to the object's centre when closing, (x, z). With the gripper tilted 60 degrees
     # down, the pad tips sit 0.053 below and 0.03 in front of the midpoint: these put the tips ~8 mm above the
@@ -234,8 +256,8 @@ class InsertionScript(ScriptedPolicy):
     pick_offset = {"right": np.array([0.03, 0.0, 0.05]), "left": np.array([-0.03, 0.0, 0.04])}
     pick_tilt = 60  # degrees the fingers point below horizontal when picking
     level_gain = 0.03  # degrees of gripper pitch per degree of object pitch per step
-    tolerance = 0.004
-    insert_speed = 0.0005  # metres per step
+    tolerance = 0.007  # the socket leaves 8 mm of clearance around the peg
+    insert_speed = 0.001  # metres per step
     object_gain = 0.05
 
     def __init__(self):
@@ -277,7 +299,7 @@ class InsertionScript(ScriptedPolicy):
                     Waypoint(130, grasp, pick, 1),
                     Waypoint(150, grasp, pick, 0),
                     Waypoint(160, grasp, pick, 0),
-                    Waypoint(240, meet, level, 0),
+                    Waypoint(self.transport_end, meet, level, 0),
                 ]
             )
         self.depth = self.standoff
@@ -286,7 +308,7 @@ class InsertionScript(ScriptedPolicy):
         self.pitch = {"left": self.pick_tilt, "right": -self.pick_tilt}
 
     def replan(self, step: int, env_state: np.ndarray) -> None:
-        if step < 240:
+        if step < self.transport_end:
             return
         peg_rot = Rotation.from_quat(np.roll(env_state[3:7], -1))
         socket_rot = Rotation.from_quat(np.roll(env_state[10:14], -1))
@@ -300,10 +322,10 @@ class InsertionScript(ScriptedPolicy):
         axis = socket_rot.apply([1.0, 0, 0])
         offset = tip - mouth
         lateral = offset - axis * np.dot(offset, axis)
-        if step >= 300 and np.abs(lateral).max() < self.tolerance:
+        if step >= self.align_end and np.abs(lateral).max() < self.tolerance:
             self.depth = max(self.depth - self.insert_speed, -self.insert_depth)
         error = mouth + axis * self.depth - tip
-        self.correction = np.clip(self.correction + self.object_gain * error, -0.05, 0.05)
+        self.correction = np.clip(self.correction + self.object_gain * error, -0.15, 0.15)
         for arm in ARMS:
             meet = self._meet[arm]
             fingers = meet.fingers + (self.correction if arm == "right" else 0)
@@ -314,48 +336,59 @@ class InsertionScript(ScriptedPolicy):
 SCRIPTS: dict[str, type[ScriptedPolicy]] = {"transfer_cube": TransferCubeScript, "insertion": InsertionScript}
 
 
-class _SeededEndEffectorTask:
-    """Mixin for gym-aloha's end-effector tasks: objects placed from a seed, no camera rendering."""
+class _EndEffectorIK:
+    """Mixin for gym-aloha's end-effector tasks, used as the arms' inverse kinematics; nothing is rendered.
+
+    With `objects_collide` the objects are placed as gym-aloha places them for `seed` (the script then closes
+    its loop on this simulation); without, they pass through everything (the objects that matter are the
+    joint-space env's).
+    """
 
     seed: int | None = None
+    objects_collide: bool = True
+
+    def initialize_episode(self, physics):
+        self.initialize_robots(physics)
+        if self.objects_collide:
+            self.place_objects(physics)
+        else:
+            model = physics.model
+            free_bodies = {model.jnt_bodyid[j] for j in range(model.njnt) if model.jnt_type[j] == 0}
+            for geom in range(model.ngeom):
+                if model.geom_bodyid[geom] in free_bodies:
+                    model.geom_contype[geom] = model.geom_conaffinity[geom] = 0
+        control.Task.initialize_episode(self, physics)
 
     def get_observation(self, physics):
-        observation = collections.OrderedDict()
-        observation["qpos"] = self.get_qpos(physics)
-        observation["env_state"] = self.get_env_state(physics)
-        return observation
+        return collections.OrderedDict(qpos=self.get_qpos(physics), env_state=self.get_env_state(physics))
 
 
-class _TransferCubeEE(_SeededEndEffectorTask, TransferCubeEndEffectorTask):
-    def initialize_episode(self, physics):
-        self.initialize_robots(physics)
+class _TransferCubeIK(_EndEffectorIK, TransferCubeEndEffectorTask):
+    def place_objects(self, physics):
         physics.named.data.qpos["red_box_joint"] = sample_box_pose(self.seed)
-        super(TransferCubeEndEffectorTask, self).initialize_episode(physics)
 
 
-class _InsertionEE(_SeededEndEffectorTask, InsertionEndEffectorTask):
-    def initialize_episode(self, physics):
-        self.initialize_robots(physics)
+class _InsertionIK(_EndEffectorIK, InsertionEndEffectorTask):
+    def place_objects(self, physics):
         peg_pose, socket_pose = sample_insertion_pose(self.seed)
         physics.named.data.qpos["red_peg_joint"] = peg_pose
         physics.named.data.qpos["blue_socket_joint"] = socket_pose
-        super(InsertionEndEffectorTask, self).initialize_episode(physics)
 
 
-_EE_TASKS = {
-    "transfer_cube": (_TransferCubeEE, "bimanual_viperx_end_effector_transfer_cube.xml"),
-    "insertion": (_InsertionEE, "bimanual_viperx_end_effector_insertion.xml"),
+_IK_TASKS = {
+    "transfer_cube": (_TransferCubeIK, "bimanual_viperx_end_effector_transfer_cube.xml"),
+    "insertion": (_InsertionIK, "bimanual_viperx_end_effector_insertion.xml"),
 }
 
 
 @dataclass
 class ScriptedEpisode:
-    """One scripted end-effector rollout.
+    """One scripted rollout.
 
     Attributes:
         joint_actions: (T, 14) joint-space actions (gym-aloha's layout: left arm 6, left gripper, right arm 6,
             right gripper; grippers normalized 0 closed .. 1 open) that reproduce the rollout.
-        rewards: (T,) reward stage per step in the end-effector simulation.
+        rewards: (T,) reward stage per step in the joint-space env.
         phases: (T,) phase name per step.
     """
 
@@ -371,39 +404,62 @@ class ScriptedEpisode:
 
 
 def run_scripted_episode(task: str, seed: int, episode_length: int | None = None) -> ScriptedEpisode:
-    """Run a task's script in the end-effector simulation; objects are placed as gym-aloha places them for
-    `seed`, so the joint trajectory can be replayed in `gym_aloha`'s joint-space env reset with that seed."""
+    """Run a task's script and play its joint trajectory on gym-aloha's joint-space task reset with `seed`.
+
+    Two simulations step in lockstep: gym-aloha's end-effector (mocap) model of the arms is the inverse
+    kinematics (the script's mocap command moves it, and the joint positions it reaches are the joint-space
+    action), and the joint-space env (`FastAlohaEnv`, state only) is the robot that executes them, whose
+    rewards are returned. The script's closed-loop hooks and the tracker's integral term read the objects and
+    fingers of the simulation named by the script's `feedback`. Replaying `joint_actions` in the joint-space
+    env reset with the same seed reproduces the rollout exactly.
+    """
     if task not in SCRIPTS:
         raise ValueError(f"task must be one of {sorted(SCRIPTS)}, got {task!r}")
+    from lerobot_meat.aloha_fast import FastAlohaEnv  # noqa: PLC0415 - aloha_fast imports LeRobot; keep it lazy
+
     script = SCRIPTS[task]()
     episode_length = episode_length or script.nominal_length
     if episode_length < 1:
         raise ValueError(f"episode_length must be >= 1, got {episode_length}")
-    task_cls, xml = _EE_TASKS[task]
-    sim_task = task_cls()
-    sim_task.seed = seed
+    task_cls, xml = _IK_TASKS[task]
+    ik_task = task_cls()
+    ik_task.seed, ik_task.objects_collide = seed, script.feedback == "end_effector"
     physics = mujoco.Physics.from_xml_path(str(ASSETS_DIR / xml))
-    env = control.Environment(
-        physics, sim_task, float("inf"), control_timestep=DT, n_sub_steps=None, flat_observation=False
+    ik = control.Environment(
+        physics, ik_task, float("inf"), control_timestep=DT, n_sub_steps=None, flat_observation=False
     )
-    timestep = env.reset()
-    script.plan(timestep.observation["env_state"])
+    ik_observation = ik.reset().observation
+    robot = FastAlohaEnv(task, cameras=(), environment_state=True)
+    observation, _ = robot.reset(seed=seed)
+
+    def feedback() -> tuple[object, np.ndarray]:
+        if script.feedback == "end_effector":
+            return ik.physics, ik_observation["env_state"]
+        return robot._env.physics, observation["environment_state"]
+
+    script.plan(feedback()[1])
     tracker = EndEffectorTracker()
     time_scale = script.nominal_length / episode_length
     actions, rewards, phases = [], [], []
-    for step in range(episode_length):
-        script_step = step * time_scale
-        script.replan(round(script_step), timestep.observation["env_state"])
-        command = np.concatenate(
-            [tracker.command(env.physics, arm, script.plans[arm].at(script_step)) for arm in ARMS]
-        )
-        timestep = env.step(command)
-        joints = timestep.observation["qpos"].copy()
-        # Replay commands the grippers, so record the gripper *command*, not where the fingers stopped.
-        gripper_ctrl = env.physics.data.ctrl
-        joints[6] = normalize_puppet_gripper_position(gripper_ctrl[0])
-        joints[13] = normalize_puppet_gripper_position(gripper_ctrl[2])
-        actions.append(joints)
-        rewards.append(timestep.reward)
-        phases.append(script.phase(script_step))
+    try:
+        for step in range(episode_length):
+            script_step = step * time_scale
+            measured_physics, env_state = feedback()
+            script.replan(round(script_step), env_state)
+            targets = {arm: script.plans[arm].at(script_step) for arm in ARMS}
+            command = np.concatenate(
+                [tracker.command(ik.physics, measured_physics, arm, targets[arm]) for arm in ARMS]
+            )
+            ik_observation = ik.step(command).observation
+            joints = ik_observation["qpos"].copy()
+            # The joint-space env commands the grippers, so pass on the gripper *command*.
+            gripper_ctrl = ik.physics.data.ctrl
+            joints[6] = normalize_puppet_gripper_position(gripper_ctrl[0])
+            joints[13] = normalize_puppet_gripper_position(gripper_ctrl[2])
+            observation, reward, _, _, _ = robot.step(joints)
+            actions.append(joints)
+            rewards.append(reward)
+            phases.append(script.phase(script_step))
+    finally:
+        robot.close()
     return ScriptedEpisode(task, seed, np.array(actions, dtype=np.float32), np.array(rewards), phases)
