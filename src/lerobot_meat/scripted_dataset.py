@@ -127,7 +127,7 @@ def record_scripted_dataset(cfg: RecordingConfig) -> dict:
             episodes.append(
                 {
                     "seed": seed,
-                    "ee_success": scripted.success,
+                    "rollout_success": scripted.success,
                     "max_reward": int(max_stage),
                     "success": success,
                     "saved": keep,
@@ -140,7 +140,7 @@ def record_scripted_dataset(cfg: RecordingConfig) -> dict:
             "n_success": sum(e["success"] for e in episodes),
             "n_saved": sum(e["saved"] for e in episodes),
             "success_rate": sum(e["success"] for e in episodes) / len(episodes),
-            "n_end_effector_success": sum(e["ee_success"] for e in episodes),
+            "n_rollout_success": sum(e["rollout_success"] for e in episodes),
             "phase_names": phase_names,
             "episodes": episodes,
             "config": {

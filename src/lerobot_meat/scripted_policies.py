@@ -1,9 +1,10 @@
 """Scripted bimanual ALOHA policies in end-effector space, and the joint trajectories they produce.
 
-The scripts drive gym-aloha's mocap ("end-effector") variants of Transfer Cube and Insertion through
-dm_control, the way ALOHA's scripted datasets were made: each arm follows waypoints for the midpoint between
-its two fingers, and the joint positions the arms actually reach are recorded as a (T, 14) joint-space action
-trajectory to be replayed in gym-aloha's joint-space tasks (see `lerobot_meat.scripted_dataset`).
+The scripts move the midpoint between each arm's two fingers through waypoints. gym-aloha's mocap
+("end-effector") model of the arms turns those targets into joint positions (it is the inverse kinematics),
+and gym-aloha's joint-space task executes them in lockstep; the (T, 14) joint-space actions are what
+`lerobot_meat.scripted_dataset` replays and records, the way ALOHA's scripted datasets were made. Each script
+closes its loop on one of the two simulations (`ScriptedPolicy.feedback`).
 
 Geometry used throughout (world frame, metres): the table top is z = 0, the right arm works at x > 0, the left
 at x < 0, both arms' grippers start at y = 0.5 pointing toward the centre. A mocap quaternion rotates the
