@@ -19,7 +19,7 @@ dataset:
   seed: 0                   # episode i uses seed i: the scripted demos are the same for every model
   shadows: false            # nothing is rendered without cameras; kept false for speed if one is added
 train:
-  steps: 1500
+  steps: 2000
   batch_size: 16
   num_workers: 0
   log_freq: 100
