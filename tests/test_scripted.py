@@ -12,11 +12,11 @@ from lerobot_meat.scripted_dataset import RecordingConfig, record_scripted_datas
 from lerobot_meat.scripted_policies import TransferCubeScript, run_scripted_episode
 
 
-def replay_max_reward(task: str, episode) -> int:
+def replay_rewards(task: str, episode) -> np.ndarray:
     """Replay a scripted joint trajectory in gym-aloha's joint-space task (no cameras: physics only)."""
     env = FastAlohaEnv(task, cameras=(), environment_state=True)
     env.reset(seed=episode.seed)
-    return max(int(env.step(action)[1]) for action in episode.joint_actions)
+    return np.array([env.step(action)[1] for action in episode.joint_actions])
 
 
 @pytest.mark.parametrize("task", ["transfer_cube", "insertion"])
@@ -25,7 +25,9 @@ def test_scripts_succeed_and_their_joint_trajectories_replay(task, seed):
     episode = run_scripted_episode(task, seed)
     assert episode.joint_actions.shape == ({"transfer_cube": 400, "insertion": 500}[task], 14)
     assert episode.success, f"{task} seed {seed}: scripted rollout reached only stage {episode.rewards.max()}"
-    assert replay_max_reward(task, episode) == 4
+    np.testing.assert_array_equal(
+        replay_rewards(task, episode), episode.rewards
+    )  # the recorded replay is exact
 
 
 def test_phases_follow_the_script_in_order():

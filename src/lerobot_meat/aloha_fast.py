@@ -128,6 +128,11 @@ class FastAlohaEnv(AlohaEnv):
             observation["environment_state"] = raw_obs["env_state"]
         return observation
 
+    @property
+    def physics(self) -> mujoco.Physics:
+        """The simulation's dm_control physics (read-only use: object and finger poses)."""
+        return self._env.physics
+
     def step(self, action):
         observation, reward, terminated, truncated, info = super().step(action)
         info["reward_stage"] = int(reward)

@@ -14,16 +14,19 @@ gripper in the world frame relative to its start orientation.
 import abc
 import collections
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from dm_control import mujoco
 from dm_control.rl import control
+from dm_control.suite import base
 from gym_aloha.constants import ASSETS_DIR, DT, normalize_puppet_gripper_position
 from gym_aloha.tasks.sim_end_effector import InsertionEndEffectorTask, TransferCubeEndEffectorTask
 from gym_aloha.utils import sample_box_pose, sample_insertion_pose
 from scipy.spatial.transform import Rotation
 
 ARMS = ("left", "right")
+FEEDBACK_SOURCES = ("end_effector", "joint")
 IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])  # (w, x, y, z), as MuJoCo's mocap_quat
 # Mocap positions at the start pose (gym-aloha's `initialize_robots`).
 START_MOCAP = {
@@ -87,8 +90,9 @@ class ArmPlan:
 class EndEffectorTracker:
     """Turns finger-midpoint targets into mocap commands.
 
-    The mocap weld is soft and the arms sag under gravity and contact, so an integral term on the measured
-    finger-midpoint error is added to the commanded position (clipped, so a blocked finger cannot wind it up).
+    The mocap weld is soft, the arms sag under gravity and contact, and the joint-space env's position servos
+    lag, so an integral term on the finger-midpoint error measured in the simulation the script watches is
+    added to the commanded position (clipped, so a blocked finger cannot wind it up).
 
     While the wrist is nearly straight the forearm-roll and wrist-rotate axes are almost collinear, so the
     weld lets those two joints drift in opposite directions (seen: +3.4 / -3.2 rad) until one reaches its
@@ -113,7 +117,9 @@ class EndEffectorTracker:
 
     def command(self, ik_physics, measured_physics, arm: str, target: Waypoint) -> np.ndarray:
         """(8,) mocap command for one arm of `ik_physics` (the end-effector model): position (3), quaternion
-        (4), gripper (1), corrected by where the fingers of `measured_physics` are."""
+        (4), gripper (1). The integral term corrects for where the fingers of `measured_physics` (either
+        simulation, see `ScriptedPolicy.feedback`) really are. Also sets the forearm-roll spring torque on
+        `ik_physics` for the coming step."""
         roll = f"vx300s_{arm}/forearm_roll"
         data = ik_physics.named.data
         data.qfrc_applied[roll] = -self.roll_stiffness * data.qpos[roll] - self.roll_damping * data.qvel[roll]
@@ -135,7 +141,7 @@ class ScriptedPolicy(abc.ABC):
     phases: tuple[tuple[str, int], ...]  # (name, last step of the phase), in order
     # Which simulation the closed-loop hooks read: "end_effector" (the mocap model that serves as the inverse
     # kinematics, objects included) or "joint" (the joint-space env that executes and is recorded).
-    feedback: str = "end_effector"
+    feedback: Literal["end_effector", "joint"] = "end_effector"
 
     def __init__(self):
         self.plans: dict[str, ArmPlan] = {}
@@ -240,13 +246,20 @@ class InsertionScript(ScriptedPolicy):
     task = "insertion"
     nominal_length = 500
     # Millimetre insertion does not survive the small differences between the two simulations (measured:
-    # 40/50 replayed successes when closing the loop on the mocap model, with 49/50 there), so the loop is
+    # 40/50 replayed successes when closing the loop on the mocap model, with 49/50 there, at an intermediate
+    # tuning), so the loop is
     # closed on the joint-space env itself.
     feedback = "joint"
-    phases = (("approach", 130), ("grasp", 160), ("transport", 240), ("align", 300), ("insert", 500))
+    transport_end, align_end = 240, 300  # steps: the objects reach the meeting point; insertion may start
+    phases = (
+        ("approach", 130),
+        ("grasp", 160),
+        ("transport", transport_end),
+        ("align", align_end),
+        ("insert", 500),
+    )
 
     socket_meet = np.array([-0.1, 0.5, 0.12])
-    transport_end, align_end = 240, 300  # steps: the objects reach the meeting point; insertion may start
     peg_half_length = socket_half_length = 0.06
     standoff = 0.045  # peg tip distance outside the socket mouth while aligning
     insert_depth = 0.05  # how far the tip goes past the mouth (the pin starts 0.02 inside)
@@ -340,25 +353,33 @@ SCRIPTS: dict[str, type[ScriptedPolicy]] = {"transfer_cube": TransferCubeScript,
 class _EndEffectorIK:
     """Mixin for gym-aloha's end-effector tasks, used as the arms' inverse kinematics; nothing is rendered.
 
-    With `objects_collide` the objects are placed as gym-aloha places them for `seed` (the script then closes
-    its loop on this simulation); without, they pass through everything (the objects that matter are the
-    joint-space env's).
+    With `place_objects_from_seed` the objects are placed as gym-aloha places them for `seed` (the script then
+    closes its loop on this simulation); without, they stay where the XML puts them and are meant to be made
+    non-colliding (`disable_object_collisions`): they then fall through the table, and this simulation's
+    object poses and rewards mean nothing (the objects that matter are the joint-space env's).
     """
 
     seed: int | None = None
-    objects_collide: bool = True
+    place_objects_from_seed: bool = True
 
     def initialize_episode(self, physics):
         self.initialize_robots(physics)
-        if self.objects_collide:
+        if self.place_objects_from_seed:
             self.place_objects(physics)
-        else:
-            model = physics.model
-            free_bodies = {model.jnt_bodyid[j] for j in range(model.njnt) if model.jnt_type[j] == 0}
-            for geom in range(model.ngeom):
-                if model.geom_bodyid[geom] in free_bodies:
-                    model.geom_contype[geom] = model.geom_conaffinity[geom] = 0
-        control.Task.initialize_episode(self, physics)
+        base.Task.initialize_episode(self, physics)
+
+    def get_observation(self, physics):
+        return collections.OrderedDict(qpos=self.get_qpos(physics), env_state=self.get_env_state(physics))
+
+
+def disable_object_collisions(physics) -> None:
+    """Let the free bodies (the task's objects) pass through everything in `physics` (a model of its own)."""
+    model = physics.model
+    free = mujoco.wrapper.mjbindings.enums.mjtJoint.mjJNT_FREE
+    free_bodies = {model.jnt_bodyid[j] for j in range(model.njnt) if model.jnt_type[j] == free}
+    for geom in range(model.ngeom):
+        if model.geom_bodyid[geom] in free_bodies:
+            model.geom_contype[geom] = model.geom_conaffinity[geom] = 0
 
     def get_observation(self, physics):
         return collections.OrderedDict(qpos=self.get_qpos(physics), env_state=self.get_env_state(physics))
@@ -416,6 +437,8 @@ def run_scripted_episode(task: str, seed: int, episode_length: int | None = None
     """
     if task not in SCRIPTS:
         raise ValueError(f"task must be one of {sorted(SCRIPTS)}, got {task!r}")
+    if SCRIPTS[task].feedback not in FEEDBACK_SOURCES:
+        raise ValueError(f"{SCRIPTS[task].__name__}.feedback must be one of {FEEDBACK_SOURCES}")
     from lerobot_meat.aloha_fast import FastAlohaEnv  # noqa: PLC0415 - aloha_fast imports LeRobot; keep it lazy
 
     script = SCRIPTS[task]()
@@ -424,43 +447,44 @@ def run_scripted_episode(task: str, seed: int, episode_length: int | None = None
         raise ValueError(f"episode_length must be >= 1, got {episode_length}")
     task_cls, xml = _IK_TASKS[task]
     ik_task = task_cls()
-    ik_task.seed, ik_task.objects_collide = seed, script.feedback == "end_effector"
+    ik_task.seed, ik_task.place_objects_from_seed = seed, script.feedback == "end_effector"
     physics = mujoco.Physics.from_xml_path(str(ASSETS_DIR / xml))
+    if script.feedback == "joint":
+        disable_object_collisions(physics)
     ik = control.Environment(
         physics, ik_task, float("inf"), control_timestep=DT, n_sub_steps=None, flat_observation=False
     )
     ik_observation = ik.reset().observation
     robot = FastAlohaEnv(task, cameras=(), environment_state=True)
-    observation, _ = robot.reset(seed=seed)
+    joint_observation, _ = robot.reset(seed=seed)
 
-    def feedback() -> tuple[object, np.ndarray]:
+    def feedback_source() -> tuple[mujoco.Physics, np.ndarray]:
+        """The physics whose fingers the tracker measures, and the object poses the script reads."""
         if script.feedback == "end_effector":
             return ik.physics, ik_observation["env_state"]
-        return robot._env.physics, observation["environment_state"]
+        return robot.physics, joint_observation["environment_state"]
 
-    script.plan(feedback()[1])
+    script.plan(feedback_source()[1])
     tracker = EndEffectorTracker()
     time_scale = script.nominal_length / episode_length
     actions, rewards, phases = [], [], []
-    try:
-        for step in range(episode_length):
-            script_step = step * time_scale
-            measured_physics, env_state = feedback()
-            script.replan(round(script_step), env_state)
-            targets = {arm: script.plans[arm].at(script_step) for arm in ARMS}
-            command = np.concatenate(
-                [tracker.command(ik.physics, measured_physics, arm, targets[arm]) for arm in ARMS]
-            )
-            ik_observation = ik.step(command).observation
-            joints = ik_observation["qpos"].copy()
-            # The joint-space env commands the grippers, so pass on the gripper *command*.
-            gripper_ctrl = ik.physics.data.ctrl
-            joints[6] = normalize_puppet_gripper_position(gripper_ctrl[0])
-            joints[13] = normalize_puppet_gripper_position(gripper_ctrl[2])
-            observation, reward, _, _, _ = robot.step(joints)
-            actions.append(joints)
-            rewards.append(reward)
-            phases.append(script.phase(script_step))
-    finally:
-        robot.close()
+    for step in range(episode_length):
+        script_step = step * time_scale
+        measured_physics, env_state = feedback_source()
+        script.replan(round(script_step), env_state)
+        targets = {arm: script.plans[arm].at(script_step) for arm in ARMS}
+        command = np.concatenate(
+            [tracker.command(ik.physics, measured_physics, arm, targets[arm]) for arm in ARMS]
+        )
+        ik_observation = ik.step(command).observation
+        joints = ik_observation["qpos"].astype(np.float32)  # executed exactly as recorded (float32)
+        # The joint-space env commands the grippers, so pass on the gripper *command*.
+        gripper_ctrl = ik.physics.data.ctrl
+        joints[6] = normalize_puppet_gripper_position(gripper_ctrl[0])
+        joints[13] = normalize_puppet_gripper_position(gripper_ctrl[2])
+        joint_observation, reward, _, _, _ = robot.step(joints)
+        actions.append(joints)
+        rewards.append(reward)
+        phases.append(script.phase(script_step))
+    robot.close()
     return ScriptedEpisode(task, seed, np.array(actions, dtype=np.float32), np.array(rewards), phases)
