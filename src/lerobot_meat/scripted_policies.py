@@ -247,8 +247,7 @@ class InsertionScript(ScriptedPolicy):
     nominal_length = 500
     # Millimetre insertion does not survive the small differences between the two simulations (measured:
     # 40/50 replayed successes when closing the loop on the mocap model, with 49/50 there, at an intermediate
-    # tuning), so the loop is
-    # closed on the joint-space env itself.
+    # tuning), so the loop is closed on the joint-space env itself.
     feedback = "joint"
     transport_end, align_end = 240, 300  # steps: the objects reach the meeting point; insertion may start
     phases = (
