@@ -7,17 +7,12 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_meat import MEATConfig
+from lerobot_meat.benchmark import QUICK_TRANSFORMER_DIMS
 
 STATE_DIM = 14
 IMAGE_SHAPE = (24, 32, 3)  # (H, W, C) as LeRobot stores images
 TINY_DIMS = dict(
-    dim_model=32,
-    n_heads=2,
-    dim_feedforward=64,
-    n_encoder_layers=1,
-    n_decoder_layers=1,
-    n_vae_encoder_layers=1,
-    latent_dim=8,
+    **QUICK_TRANSFORMER_DIMS,  # the benchmark's --quick dims: one definition of "tiny"
     chunk_size=10,
     n_action_steps=10,
     vision_backbone="resnet18",
