@@ -6,20 +6,23 @@
 # layers, latent 32, KL weight 10, dropout 0.1, chunk 100 (MEATConfig's defaults, set explicitly here so the
 # ACT baselines get the same dims: ACTConfig's n_decoder_layers default is 1).
 # Training: Table 9 gives, for the transformer models on Transfer Cube / Insertion, batch 32, lr 3e-5 and 2500
-# epochs (its other column group, batch 64 / lr 5e-5, is read here as the non-transformer baselines). The
-# paper does not say how an epoch converts to steps: one pass over 50 x 400 frames at batch 32 is 625 steps,
-# i.e. 1.56M steps, which contradicts the ~40-minute ACT runs of its section 4.2, so steps stay at
-# lerobot-train's default of 100k. Check this before spending GPU hours.
+# epochs (its other column group, batch 64 / lr 5e-5, is read here as the non-transformer baselines).
+# Epochs -> steps, assuming the paper trains with the original ACT code's loop (tonyzhaozh/act), whose
+# EpisodicDataset has one item per *episode* (a random start frame each time), so an epoch over 50 demos (40 after its 80/20
+# split) at batch 32 is 2 optimizer steps, and 2500 epochs are 5000 steps (100k samples; its section 4.2's
+# ~40 min per ACT run on an RTX 4080 fits that scale, not the 1.56M steps that one epoch = one pass over
+# 50 x 400 frames would give). This reading is an inference from the code the paper builds on, not stated in
+# the paper: steps 5000 below. lerobot-train samples frames uniformly, so 5000 steps x 32 = 160k samples.
+# If that proves too short, the other reading's budget (lerobot-train's default 100k steps) is 20x the cost.
 #
-# Cost ESTIMATE (not measured): 2 tasks x 4 models x 3 seeds = 24 training runs x 100k steps.
-# Per step, batch 8 (this estimate was made for batch 8; batch 32 costs roughly 4x per step): ResNet18 at 480x640 ~11 GFLOP forward per image (1.8 GFLOP at 224x224 x 6.1 pixels);
+# Cost ESTIMATE (not measured): 2 tasks x 4 models x 3 seeds = 24 training runs x 5000 steps.
+# Per step at batch 32: ResNet18 at 480x640 ~11 GFLOP forward per image (1.8 GFLOP at 224x224 x 6.1 pixels);
 # MEAT's transformer ~2 x 11M active params/layer x (4 x 302 encoder + 7 x 100 decoder + 4 x 102 VAE tokens)
-# ~ 50 GFLOP; x3 for forward+backward, x8 samples ~ 1.5 TFLOP per step. At an assumed 10-15 TFLOP/s
-# effective in fp32 on an H100 (small batch, MoE dispatch is launch-bound) that is 0.1-0.15 s/step, plus
-# data loading, so assume 0.1-0.3 s/step at batch 8 (x ~4 at batch 32): 100k steps = 3-8 h per run at batch
-# 8, 70-200 GPU-hours for the 24 runs (order 300-800 at batch 32)
-# (ACT and dense ACT are cheaper than MEAT). Evaluation: 24 x 50 rollouts x 400-500 steps with 480x640
-# rendering on CPU (aloha_fast), order 0.5-1 h per run on 16 cores. Re-derive from a measured s/step
+# ~ 50 GFLOP; x3 for forward+backward, x32 samples ~ 6 TFLOP per step. At an assumed 10-15 TFLOP/s
+# effective in fp32 on an H100 that is 0.4-0.6 s/step, plus video decoding of 32 frames per step, so assume
+# 0.4-1.2 s/step: 35-100 min per run, 13-40 GPU-hours for the 24 runs (ACT and dense ACT are cheaper than
+# MEAT). Evaluation: 24 x 50 rollouts x 400-500 steps with 480x640 rendering on CPU (aloha_fast), order
+# 0.5-1 h per run on 16 cores, i.e. about as much again. Re-derive from a measured s/step
 # (e.g. --only 'transfer_cube/meat/seed_0' with train.steps: 200) before booking the machine.
 name: gpu_paper
 description: MEAT paper protocol (Tables 1/3/9/11), ALOHA Transfer Cube and Insertion, one top camera
@@ -36,7 +39,7 @@ dataset:
   seed: 0
   shadows: true             # frames equal gym-aloha's
 train:
-  steps: 100000
+  steps: 5000              # Table 9's 2500 epochs in the original ACT code's epochs (see header)
   batch_size: 32            # Table 9, transformer models
   num_workers: 4
   log_freq: 200
