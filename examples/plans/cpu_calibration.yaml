@@ -1,0 +1,49 @@
+# Calibration for the CPU-scale plans (issue 6, step 3): ACT alone on scripted Transfer Cube at twice the
+# training budget of cpu_transfer_cube.yaml (4000 steps instead of 2000), everything else identical, to see
+# whether more steps lift ACT's Transfer success from the ~6% it reaches at 2000 steps.
+#   .venv/bin/python -m lerobot_meat.experiment run examples/plans/cpu_calibration.yaml --only 'transfer_cube/act/seed_0'
+# The 2000-step reference is cpu_transfer_cube's ACT (Table 1 in docs/results.md). Results: docs/results.md.
+name: cpu_calibration
+description: ACT at 4000 steps on scripted Transfer Cube (cpu_transfer_cube's setting otherwise), calibration
+output_dir: outputs/experiments/cpu_calibration
+tasks: [transfer_cube]
+seeds: [0, 1, 2]
+observation:
+  cameras: []
+  environment_state: true
+dataset:
+  num_episodes: 50
+  seed: 0
+  shadows: false
+train:
+  steps: 4000
+  batch_size: 16
+  num_workers: 0
+  log_freq: 100
+  device: cpu
+eval:
+  n_episodes: 50
+  batch_size: 10
+  seed: 100000
+  env_type: aloha_fast
+  env_flags:
+    shadows: false
+    visualization_height: 240
+    visualization_width: 320
+routing:
+  enabled: false
+policy_flags:
+  dim_model: 128
+  n_heads: 4
+  dim_feedforward: 512
+  n_encoder_layers: 2
+  n_decoder_layers: 2
+  n_vae_encoder_layers: 2
+  chunk_size: 50
+  n_action_steps: 50
+  optimizer_lr: "1e-4"
+  pretrained_backbone_weights: null
+models:
+  act:
+    type: act
+baseline: act
