@@ -1,7 +1,12 @@
 # Calibration for the CPU-scale plans (issue 6, step 3): ACT alone on scripted Transfer Cube at twice the
-# training budget of cpu_transfer_cube.yaml (4000 steps instead of 2000), everything else identical, to see
-# whether more steps lift ACT's Transfer success from the ~6% it reaches at 2000 steps.
+# training budget of cpu_transfer_cube.yaml (4000 steps instead of 2000), its setting otherwise (routing off:
+# ACT has no router), to see whether more steps lift ACT's Transfer success from the ~6% it reaches at 2000.
 #   .venv/bin/python -m lerobot_meat.experiment run examples/plans/cpu_calibration.yaml --only 'transfer_cube/act/seed_0'
+# (seeds 1-2 when the budget allows). The plan records its own dataset (the same seeds 0..49, so the same
+# layouts; trajectories recorded before the lockstep runner differ slightly, docs/scripted_data.md). To compare
+# on exactly cpu_transfer_cube's demonstrations, link its dataset first:
+#   mkdir -p outputs/experiments/cpu_calibration/data
+#   ln -s ../../cpu_transfer_cube/data/transfer_cube outputs/experiments/cpu_calibration/data/transfer_cube
 # The 2000-step reference is cpu_transfer_cube's ACT (Table 1 in docs/results.md). Results: docs/results.md.
 name: cpu_calibration
 description: ACT at 4000 steps on scripted Transfer Cube (cpu_transfer_cube's setting otherwise), calibration

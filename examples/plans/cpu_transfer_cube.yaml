@@ -1,10 +1,8 @@
 # CPU-scale plan: scripted Transfer Cube, the setup of examples/demo.sh (robot state + object pose, no
 # camera, so training needs no ResNet and evaluation no rendering), 4 models x 3 seeds, 50 eval episodes.
 #   .venv/bin/python -m lerobot_meat.experiment run examples/plans/cpu_transfer_cube.yaml
-# Not calibrated yet: 2000 steps / batch 16 / dim 128 are the demo's values, not a measured "smallest
-# setting at which ACT reliably succeeds" (issue 6, step 3). Calibrate first with
-#   ... run examples/plans/cpu_transfer_cube.yaml --only 'transfer_cube/act/*'
-# and raise train.steps until ACT's Transfer success is clearly non-zero.
+# 2000 steps / batch 16 / dim 128 are the demo's values; cpu_calibration.yaml runs ACT at 4000 steps on the
+# same setting to check whether more training lifts ACT's Transfer success (docs/results.md, calibration).
 name: cpu_transfer_cube
 description: ACT vs MEAT vs MEAT aux-free vs FLOP-matched dense ACT, scripted Transfer Cube, CPU scale
 output_dir: outputs/experiments/cpu_transfer_cube
