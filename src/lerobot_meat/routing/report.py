@@ -582,7 +582,7 @@ def plot_fig8(records: RoutingRecords, path: Path, label: str = "") -> Path:
         steps,
         mean,
         majority,
-        f"Fig. 8-style expert activation averaged over {n_ep} rollout(s){f' ({label})' if label else ''}"
+        f"Fig. 8-style expert activation averaged over {n_ep} episode(s){f' ({label})' if label else ''}"
         + (" - band: majority phase" if (majority >= 0).any() else ""),
         "mean top-1 expert-token fraction",
         path,
