@@ -44,8 +44,16 @@ def test_meat_defaults_match_meatconfig():
     assert {key: defaults[key] for key in experiment.MEAT_DEFAULTS} == experiment.MEAT_DEFAULTS
 
 
+COMPARISON_PLANS = sorted(p for p in PLANS.glob("*.yaml") if p.name != "cpu_calibration.yaml")
+
+
 @pytest.mark.parametrize("path", sorted(PLANS.glob("*.yaml")), ids=lambda p: p.name)
 def test_committed_plans_validate(path):
+    assert experiment.plan_runs(experiment.load_plan(path))
+
+
+@pytest.mark.parametrize("path", COMPARISON_PLANS, ids=lambda p: p.name)
+def test_comparison_plans_hold_the_four_models(path):
     plan = experiment.load_plan(path)
     assert {"act", "meat", "meat_aux_free", "dense_act"} <= set(plan.models)
     assert plan.models["meat_aux_free"].flags["load_balancing"] == "aux_free"
@@ -53,6 +61,20 @@ def test_committed_plans_validate(path):
     assert plan.models["dense_act"].flags["dim_feedforward"] == meat["dim_feedforward"] * 3
     assert ("meat", "dense_act") in plan.comparisons and ("meat", "act") in plan.comparisons
     assert len(plan.seeds) == 3 and plan.eval.n_episodes == 50
+
+
+def test_calibration_plan_differs_from_cpu_transfer_cube_only_in_steps():
+    calibration = experiment.load_plan(PLANS / "cpu_calibration.yaml")
+    reference = experiment.load_plan(PLANS / "cpu_transfer_cube.yaml")
+    assert set(calibration.models) == {"act"}
+    assert calibration.models["act"] == reference.models["act"]
+    assert calibration.train.steps == 2 * reference.train.steps
+    assert dataclasses.replace(calibration.train, steps=reference.train.steps) == reference.train
+    assert (calibration.eval, calibration.dataset, calibration.observation) == (
+        reference.eval,
+        reference.dataset,
+        reference.observation,
+    )
 
 
 def test_gpu_plan_keeps_imagenet_weights_and_paper_settings():
