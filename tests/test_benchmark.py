@@ -52,10 +52,16 @@ def check_model_entries(results: dict, repetitions: int) -> None:
             assert model["chunk_length"] == model["config"]["chunk_size"]
     meat = results["models"]["meat"]
     assert meat["params_active_per_token"] < meat["params_total"]  # 2 of 4 experts skipped per token
-    assert set(results["ratios"]) == {"meat/act", "meat/dense_act", "diffusion/meat"}
-    for ratios in results["ratios"].values():
+    assert (
+        set(results["ratios"])
+        == set(results["ratio_ci95"])
+        == {"meat/act", "meat/dense_act", "diffusion/meat"}
+    )
+    for pair, ratios in results["ratios"].items():
         assert set(RATIO_FIELDS) <= set(ratios)
         assert all(math.isfinite(value) and value > 0 for value in ratios.values())
+        for figure, (low, high) in results["ratio_ci95"][pair].items():
+            assert 0 < low <= high, (pair, figure)
 
 
 def test_quick_run_has_every_field_for_every_model(quick_results):
@@ -67,10 +73,13 @@ def test_quick_run_has_every_field_for_every_model(quick_results):
     assert len(layer["cases"]) == 2 * 2 * 2  # batches {1, 2} x {decoder, encoder} x {inference, fwd+bwd}
     for case in layer["cases"]:
         assert case["ratio"] > 0 and set(STAT_FIELDS) <= set(case["moe_ms"]) and case["moe_ms"]["n"] == 2
+        assert 0 < case["ratio_ci95"][0] <= case["ratio_ci95"][1]
     assert [case["tokens"] for case in layer["cases"][::2]] == [10, 3, 20, 6]
     # Layer cases + MEAT/dense chunk and train + Diffusion/MEAT chunk; `met` is computed, never asserted.
     assert len(quick_results["targets"]) == 8 + 3
-    assert all(isinstance(target["met"], bool) for target in quick_results["targets"])
+    for target in quick_results["targets"]:
+        assert isinstance(target["met"], bool) and isinstance(target["decided"], bool)
+        assert len(target["ci95"]) == 2
     json.dumps(quick_results)  # JSON-serializable as is
     report = benchmark.markdown_report(quick_results)
     assert "QUICK MODE" in report
@@ -99,6 +108,31 @@ def test_flop_matched_dense_model_has_meat_active_ffn_flops(quick_results):
     assert meat["router_macs_per_token"] > 0 and dense["router_macs_per_token"] == 0
     layer_macs = quick_results["layer"]["macs_per_token"]
     assert layer_macs["moe"] == layer_macs["dense"] and layer_macs["moe_router"] > 0
+
+
+def test_ratio_interval_is_paired_by_repetition():
+    # Both models slow down together in repetitions 2-3 (machine drift): every paired ratio is exactly 1.1,
+    # so every bootstrap replicate of the ratio of medians is 1.1 too, however wide each model's own spread.
+    denominator = [1.0, 1.0, 5.0, 5.0, 1.0]
+    numerator = [1.1 * value for value in denominator]
+    low, high = benchmark.ratio_interval(numerator, denominator)
+    assert low == pytest.approx(1.1) and high == pytest.approx(1.1)
+    # Unpaired noise widens it, around the ratio of medians.
+    low, high = benchmark.ratio_interval([1.0, 1.3, 0.9, 1.2, 1.1], [1.0, 1.0, 1.1, 0.9, 1.0])
+    assert low < 1.1 < high
+    with pytest.raises(ValueError, match="equal, non-empty"):
+        benchmark.ratio_interval([1.0], [1.0, 2.0])
+
+
+def test_target_is_undecided_when_its_interval_spans_the_threshold():
+    inside = benchmark._target("t", 1.05, [1.02, 1.08], 1.10, upper=True)
+    spanning = benchmark._target("t", 1.09, [1.05, 1.14], 1.10, upper=True)
+    missed = benchmark._target("t", 1.2, [1.15, 1.25], 1.10, upper=True)
+    at_least = benchmark._target("t", 30.0, [25.0, 35.0], 16.0, upper=False)
+    assert (inside["met"], inside["decided"]) == (True, True)
+    assert (spanning["met"], spanning["decided"]) == (True, False)
+    assert (missed["met"], missed["decided"]) == (False, True)
+    assert (at_least["met"], at_least["decided"], at_least["threshold"]) == (True, True, ">= 16.0")
 
 
 @pytest.mark.parametrize("top_k,n_shared", [(1, 0), (2, 0), (3, 1)])

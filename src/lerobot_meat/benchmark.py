@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import psutil
 import torch
 import torch.nn.functional as F
@@ -268,6 +269,24 @@ def summarize(seconds: list[float]) -> dict[str, Any]:
         "n": len(ms),
         "samples": [s * 1e3 for s in seconds],  # in run order
     }
+
+
+def ratio_interval(
+    numerator_samples: list[float], denominator_samples: list[float], n_boot: int = 2000, seed: int = 0
+) -> list[float]:
+    """Percentile-bootstrap 95% interval of median(numerator) / median(denominator), paired by repetition.
+
+    Sample i of both lists comes from the same interleaved repetition, so a replicate resamples repetitions
+    (keeping each pair together): a slow stretch of the machine then moves both medians together instead of
+    widening the interval. With a single repetition the interval is that repetition's ratio.
+    """
+    numerator, denominator = np.asarray(numerator_samples), np.asarray(denominator_samples)
+    if numerator.shape != denominator.shape or numerator.size == 0:
+        raise ValueError(f"need equal, non-empty sample lists, got {numerator.size} and {denominator.size}")
+    picks = np.random.default_rng(seed).integers(0, numerator.size, size=(n_boot, numerator.size))
+    replicates = np.median(numerator[picks], axis=1) / np.median(denominator[picks], axis=1)
+    low, high = np.percentile(replicates, [2.5, 97.5])
+    return [float(low), float(high)]
 
 
 def profile_ops(
@@ -753,6 +772,7 @@ def benchmark_policies(settings: BenchmarkSettings) -> dict[str, Any]:
     results = {
         "models": models,
         "ratios": policy_ratios(models),
+        "ratio_ci95": policy_ratio_intervals(models),
         "tokens": tokens,
         "select_action_steps": select_steps,
     }
@@ -768,6 +788,14 @@ def benchmark_policies(settings: BenchmarkSettings) -> dict[str, Any]:
     return results
 
 
+# Ratio name -> model field, for the timed figures (ratios of medians, with a bootstrap interval).
+TIMED_RATIO_FIGURES = {
+    "chunk_latency": "chunk_latency_ms",
+    "select_action_per_step": "select_action_ms_per_step",
+    "train_step": "train_step_ms",
+}
+
+
 def policy_ratios(models: dict[str, dict[str, Any]]) -> dict[str, dict[str, float]]:
     """Ratios of medians (and of sizes) for each pair in RATIO_PAIRS whose two models were run."""
     ratios = {}
@@ -776,16 +804,26 @@ def policy_ratios(models: dict[str, dict[str, Any]]) -> dict[str, dict[str, floa
             continue
         ma, mb = models[a], models[b]
         ratios[pair] = {
-            "chunk_latency": ma["chunk_latency_ms"]["median"] / mb["chunk_latency_ms"]["median"],
-            "select_action_per_step": ma["select_action_ms_per_step"]["median"]
-            / mb["select_action_ms_per_step"]["median"],
-            "train_step": ma["train_step_ms"]["median"] / mb["train_step_ms"]["median"],
+            figure: ma[key]["median"] / mb[key]["median"] for figure, key in TIMED_RATIO_FIGURES.items()
+        } | {
             "params_total": ma["params_total"] / mb["params_total"],
             "params_active_per_token": ma["params_active_per_token"] / mb["params_active_per_token"],
             "chunk_gflops": ma["chunk_gflops"] / mb["chunk_gflops"],
             "train_peak_memory": ma["memory"]["train_peak_mb"] / mb["memory"]["train_peak_mb"],
         }
     return ratios
+
+
+def policy_ratio_intervals(models: dict[str, dict[str, Any]]) -> dict[str, dict[str, list[float]]]:
+    """`ratio_interval` of each timed figure for each pair in RATIO_PAIRS whose two models were run."""
+    return {
+        pair: {
+            figure: ratio_interval(models[a][key]["samples"], models[b][key]["samples"])
+            for figure, key in TIMED_RATIO_FIGURES.items()
+        }
+        for pair, (a, b) in RATIO_PAIRS.items()
+        if a in models and b in models
+    }
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -897,6 +935,7 @@ def benchmark_moe_layer(settings: BenchmarkSettings) -> dict[str, Any]:
                         "moe_ms": moe_ms,
                         "dense_ms": dense_ms,
                         "ratio": moe_ms["median"] / dense_ms["median"],
+                        "ratio_ci95": ratio_interval(times["moe"], times["dense"]),
                         # Contention from other processes only adds time: the ratio of the fastest runs is
                         # a second, less noisy estimate of the intrinsic cost.
                         "ratio_of_min": moe_ms["min"] / dense_ms["min"],
@@ -946,40 +985,58 @@ POLICY_TARGET = 1.10
 DIFFUSION_TARGET = 16.0
 
 
+def _target(
+    name: str, value: float, ci95: list[float] | None, threshold: float, upper: bool
+) -> dict[str, Any]:
+    """One target row. `decided`: the whole 95% interval lies on one side of the threshold, so the verdict
+    does not hinge on this run's noise."""
+
+    def meets(x: float) -> bool:
+        return x <= threshold if upper else x >= threshold
+
+    return {
+        "target": name,
+        "value": value,
+        "ci95": ci95,
+        "threshold": f"{'<=' if upper else '>='} {threshold}",
+        "met": meets(value),
+        "decided": ci95 is not None and meets(ci95[0]) == meets(ci95[1]),
+    }
+
+
 def evaluate_targets(results: dict[str, Any]) -> list[dict[str, Any]]:
-    """The issue's targets against the measured ratios (None where the needed part was not run)."""
-    targets = []
-    for case in results.get("layer", {}).get("cases", []):
-        targets.append(
-            {
-                "target": f"MoE layer / dense layer, {case['mode']}, {case['stack']} tokens, "
-                f"batch {case['batch']}",
-                "value": case["ratio"],
-                "threshold": f"<= {LAYER_TARGET}",
-                "met": case["ratio"] <= LAYER_TARGET,
-            }
+    """The issue's targets against the measured ratios (only for the parts that were run)."""
+    targets = [
+        _target(
+            f"MoE layer / dense layer, {case['mode']}, {case['stack']} tokens, batch {case['batch']}",
+            case["ratio"],
+            case.get("ratio_ci95"),
+            LAYER_TARGET,
+            upper=True,
         )
-    ratios = results.get("ratios", {})
+        for case in results.get("layer", {}).get("cases", [])
+    ]
+    ratios, intervals = results.get("ratios", {}), results.get("ratio_ci95", {})
     if "meat/dense_act" in ratios:
         for figure in ("chunk_latency", "train_step"):
-            value = ratios["meat/dense_act"][figure]
             targets.append(
-                {
-                    "target": f"MEAT / FLOP-matched dense ACT, {figure}",
-                    "value": value,
-                    "threshold": f"<= {POLICY_TARGET}",
-                    "met": value <= POLICY_TARGET,
-                }
+                _target(
+                    f"MEAT / FLOP-matched dense ACT, {figure}",
+                    ratios["meat/dense_act"][figure],
+                    intervals.get("meat/dense_act", {}).get(figure),
+                    POLICY_TARGET,
+                    upper=True,
+                )
             )
     if "diffusion/meat" in ratios:
-        value = ratios["diffusion/meat"]["chunk_latency"]
         targets.append(
-            {
-                "target": "Diffusion / MEAT, chunk_latency",
-                "value": value,
-                "threshold": f">= {DIFFUSION_TARGET}",
-                "met": value >= DIFFUSION_TARGET,
-            }
+            _target(
+                "Diffusion / MEAT, chunk_latency",
+                ratios["diffusion/meat"]["chunk_latency"],
+                intervals.get("diffusion/meat", {}).get("chunk_latency"),
+                DIFFUSION_TARGET,
+                upper=False,
+            )
         )
     return targets
 
@@ -1056,6 +1113,10 @@ def _spread(stats: dict[str, Any], unit: float = 1.0, digits: int = 1) -> str:
     return f"{median} ({low}–{high})"
 
 
+def _interval(ci95: list[float] | None) -> str:
+    return "–" if ci95 is None else f"{ci95[0]:.3f}–{ci95[1]:.3f}"
+
+
 def _millions(value: float | None) -> str:
     return "–" if value is None else f"{value / 1e6:.1f}"
 
@@ -1104,12 +1165,16 @@ def markdown_report(results: dict[str, Any]) -> str:
                 "|---|---|---|---|---|---|---|---|",
             ]
             for pair, r in results["ratios"].items():
+                ci = results["ratio_ci95"][pair]
+                timed = " | ".join(
+                    f"{r[figure]:.2f} ({ci[figure][0]:.2f}–{ci[figure][1]:.2f})"
+                    for figure in TIMED_RATIO_FIGURES
+                )
                 lines.append(
-                    f"| {pair} | {r['chunk_latency']:.2f} | {r['select_action_per_step']:.2f} "
-                    f"| {r['train_step']:.2f} | {r['params_total']:.2f} | {r['params_active_per_token']:.2f} "
+                    f"| {pair} | {timed} | {r['params_total']:.2f} | {r['params_active_per_token']:.2f} "
                     f"| {r['chunk_gflops']:.2f} | {r['train_peak_memory']:.2f} |"
                 )
-            lines.append("")
+            lines += ["", "Timed ratios: ratio of medians (paired-bootstrap 95% CI).", ""]
     if "layer" in results:
         layer = results["layer"]
         dims, macs = layer["dims"], layer["macs_per_token"]
@@ -1122,14 +1187,14 @@ def markdown_report(results: dict[str, Any]) -> str:
         )
         lines += [
             "",
-            "| Batch | Stack | Tokens | Mode | MoE (ms) | Dense (ms) | MoE / dense |",
-            "|---|---|---|---|---|---|---|",
+            "| Batch | Stack | Tokens | Mode | MoE (ms) | Dense (ms) | MoE / dense | 95% CI |",
+            "|---|---|---|---|---|---|---|---|",
         ]
         for case in layer["cases"]:
             lines.append(
                 f"| {case['batch']} | {case['stack']} | {case['tokens']} | {case['mode']} "
                 f"| {_spread(case['moe_ms'], digits=2)} | {_spread(case['dense_ms'], digits=2)} "
-                f"| {case['ratio']:.3f} |"
+                f"| {case['ratio']:.3f} | {_interval(case['ratio_ci95'])} |"
             )
         lines.append("")
     profiles = {
@@ -1150,13 +1215,21 @@ def markdown_report(results: dict[str, Any]) -> str:
             lines.append(f"| {label} | {table['total_ms']:.1f} | {ops} |")
         lines.append("")
     if results["targets"]:
-        lines += ["| Target | Measured | Threshold | Met |", "|---|---|---|---|"]
+        lines += ["| Target | Measured | 95% CI | Threshold | Met |", "|---|---|---|---|---|"]
         for target in results["targets"]:
+            verdict = "yes" if target["met"] else "NO"
+            if not target["decided"]:
+                verdict += " (CI spans the threshold)"
             lines.append(
-                f"| {target['target']} | {target['value']:.3f} | {target['threshold']} "
-                f"| {'yes' if target['met'] else 'NO'} |"
+                f"| {target['target']} | {target['value']:.3f} | {_interval(target['ci95'])} "
+                f"| {target['threshold']} | {verdict} |"
             )
-        lines.append("")
+        lines += [
+            "",
+            "95% CI: percentile bootstrap over the repetitions, each repetition's pair of timings kept "
+            "together.",
+            "",
+        ]
     return "\n".join(lines)
 
 
