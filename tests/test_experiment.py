@@ -63,11 +63,12 @@ def test_comparison_plans_hold_the_four_models(path):
     assert len(plan.seeds) == 3 and plan.eval.n_episodes == 50
 
 
-def test_calibration_plan_differs_from_cpu_transfer_cube_only_in_steps():
+def test_calibration_plan_differs_from_cpu_transfer_cube_only_in_steps_and_models():
     calibration = experiment.load_plan(PLANS / "cpu_calibration.yaml")
     reference = experiment.load_plan(PLANS / "cpu_transfer_cube.yaml")
-    assert set(calibration.models) == {"act"}
-    assert calibration.models["act"] == reference.models["act"]
+    assert set(calibration.models) == {"act", "meat"}
+    assert all(calibration.models[name] == reference.models[name] for name in calibration.models)
+    assert calibration.routing == reference.routing
     assert calibration.train.steps == 2 * reference.train.steps
     assert dataclasses.replace(calibration.train, steps=reference.train.steps) == reference.train
     assert (calibration.eval, calibration.dataset, calibration.observation) == (

@@ -1,15 +1,16 @@
-# Calibration for the CPU-scale plans (issue 6, step 3): ACT alone on scripted Transfer Cube at twice the
-# training budget of cpu_transfer_cube.yaml (4000 steps instead of 2000), its setting otherwise (routing off:
-# ACT has no router), to see whether more steps lift ACT's Transfer success from the ~6% it reaches at 2000.
+# Calibration for the CPU-scale plans (issue 6, step 3): ACT and MEAT on scripted Transfer Cube at twice the
+# training budget of cpu_transfer_cube.yaml (4000 steps instead of 2000), its setting otherwise, to see whether
+# more steps lift ACT's Transfer success from the ~6% it reaches at 2000, and whether MEAT's difference to ACT
+# changes once the final stage is learned at all. ACT ran first (seeds 0-1), MEAT and ACT seed 2 later:
 #   .venv/bin/python -m lerobot_meat.experiment run examples/plans/cpu_calibration.yaml --only 'transfer_cube/act/seed_0'
-# (seeds 1-2 when the budget allows). The plan records its own dataset (the same seeds 0..49, so the same
-# layouts; trajectories recorded before the lockstep runner differ slightly, docs/scripted_data.md). To compare
-# on exactly cpu_transfer_cube's demonstrations, link its dataset first:
+# The plan records its own dataset (the same seeds 0..49, so the same layouts; trajectories recorded before the
+# lockstep runner differ slightly, docs/scripted_data.md). To compare on exactly cpu_transfer_cube's
+# demonstrations, link its dataset first:
 #   mkdir -p outputs/experiments/cpu_calibration/data
 #   ln -s ../../cpu_transfer_cube/data/transfer_cube outputs/experiments/cpu_calibration/data/transfer_cube
-# The 2000-step reference is cpu_transfer_cube's ACT (Table 1 in docs/results.md). Results: docs/results.md.
+# The 2000-step reference is cpu_transfer_cube (Table 1 in docs/results.md). Results: docs/results.md.
 name: cpu_calibration
-description: ACT at 4000 steps on scripted Transfer Cube (cpu_transfer_cube's setting otherwise), calibration
+description: ACT and MEAT at 4000 steps on scripted Transfer Cube (cpu_transfer_cube's setting otherwise), calibration
 output_dir: outputs/experiments/cpu_calibration
 tasks: [transfer_cube]
 seeds: [0, 1, 2]
@@ -36,7 +37,8 @@ eval:
     visualization_height: 240
     visualization_width: 320
 routing:
-  enabled: false
+  enabled: true
+  episodes: 5
 policy_flags:
   dim_model: 128
   n_heads: 4
@@ -51,4 +53,6 @@ policy_flags:
 models:
   act:
     type: act
+  meat:
+    type: meat              # 4 experts, top-2, 1 shared expert, aux loss (MEATConfig defaults)
 baseline: act
