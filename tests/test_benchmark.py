@@ -120,19 +120,32 @@ def test_ratio_interval_is_paired_by_repetition():
     # Unpaired noise widens it, around the ratio of medians.
     low, high = benchmark.ratio_interval([1.0, 1.3, 0.9, 1.2, 1.1], [1.0, 1.0, 1.1, 0.9, 1.0])
     assert low < 1.1 < high
+    # It is an interval for the ratio of medians (2 / 2 = 1 here, stable under resampling), not for the median
+    # of the per-repetition ratios (0.33 x 40, 2.0 x 30, 1.5 x 40: median 1.5).
+    pairs = [(1.0, 3.0)] * 40 + [(2.0, 1.0)] * 30 + [(3.0, 2.0)] * 40
+    numerator, denominator = zip(*pairs, strict=True)
+    assert benchmark.ratio_interval(list(numerator), list(denominator)) == [1.0, 1.0]
+    assert benchmark.ratio_interval([3.0], [2.0]) == [1.5, 1.5]
     with pytest.raises(ValueError, match="equal, non-empty"):
         benchmark.ratio_interval([1.0], [1.0, 2.0])
 
 
-def test_target_is_undecided_when_its_interval_spans_the_threshold():
-    inside = benchmark._target("t", 1.05, [1.02, 1.08], 1.10, upper=True)
-    spanning = benchmark._target("t", 1.09, [1.05, 1.14], 1.10, upper=True)
-    missed = benchmark._target("t", 1.2, [1.15, 1.25], 1.10, upper=True)
-    at_least = benchmark._target("t", 30.0, [25.0, 35.0], 16.0, upper=False)
-    assert (inside["met"], inside["decided"]) == (True, True)
-    assert (spanning["met"], spanning["decided"]) == (True, False)
-    assert (missed["met"], missed["decided"]) == (False, True)
-    assert (at_least["met"], at_least["decided"], at_least["threshold"]) == (True, True, ">= 16.0")
+@pytest.mark.parametrize(
+    "value,ci95,threshold,at_most,met,decided",
+    [
+        (1.05, [1.02, 1.08], 1.10, True, True, True),
+        (1.09, [1.05, 1.14], 1.10, True, True, False),
+        (1.12, [1.05, 1.14], 1.10, True, False, False),
+        (1.20, [1.15, 1.25], 1.10, True, False, True),
+        (30.0, [25.0, 35.0], 16.0, False, True, True),
+        (17.0, [14.0, 20.0], 16.0, False, True, False),
+        (10.0, [8.0, 12.0], 16.0, False, False, True),
+    ],
+)
+def test_target_verdict_and_whether_its_interval_decides_it(value, ci95, threshold, at_most, met, decided):
+    target = benchmark._target("t", value, ci95, threshold, at_most=at_most)
+    assert (target["met"], target["decided"]) == (met, decided)
+    assert target["threshold"] == f"{'<=' if at_most else '>='} {threshold}"
 
 
 @pytest.mark.parametrize("top_k,n_shared", [(1, 0), (2, 0), (3, 1)])

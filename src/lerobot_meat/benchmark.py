@@ -3,7 +3,8 @@
 Everything runs in one process on the same inputs. Measurements are interleaved: every repetition visits
 every model (in a rotating order) before the next repetition starts, so a slow drift of the machine (another
 process, thermal throttling) hits all models alike instead of biasing whichever model ran last. Each figure
-is the median over the repetitions, with min / max / quartiles as its spread.
+is the median over the repetitions, with min / max / quartiles as its spread; every timed ratio also gets a
+paired-bootstrap 95% interval over the repetitions (`ratio_interval`).
 
 Models (all with the same cameras, state and action sizes):
     meat       MEATConfig defaults = the paper's Table 11 (dim 512, ff 3200, 4 enc / 7 dec layers,
@@ -105,6 +106,12 @@ RATIO_PAIRS = {
     "meat/act": ("meat", "act"),
     "meat/dense_act": ("meat", "dense_act"),
     "diffusion/meat": ("diffusion", "meat"),
+}
+# Ratio name -> model field, for the timed figures (ratios of medians, with a bootstrap interval).
+TIMED_RATIO_FIGURES = {
+    "chunk_latency": "chunk_latency_ms",
+    "select_action_per_step": "select_action_ms_per_step",
+    "train_step": "train_step_ms",
 }
 TEMPORAL_ENSEMBLE_COEFF = 0.01  # ACT's original value, also the paper's deployment setting
 
@@ -278,7 +285,9 @@ def ratio_interval(
 
     Sample i of both lists comes from the same interleaved repetition, so a replicate resamples repetitions
     (keeping each pair together): a slow stretch of the machine then moves both medians together instead of
-    widening the interval. With a single repetition the interval is that repetition's ratio.
+    widening the interval. With a single repetition the interval is that repetition's ratio. With few
+    repetitions (say 5) the endpoints are single repetitions' ratios and the coverage is only approximate:
+    use 15 or more where a verdict depends on it.
     """
     numerator, denominator = np.asarray(numerator_samples), np.asarray(denominator_samples)
     if numerator.shape != denominator.shape or numerator.size == 0:
@@ -716,7 +725,8 @@ def benchmark_policies(settings: BenchmarkSettings) -> dict[str, Any]:
     """Build every requested model, warm up, then time the interleaved repetitions.
 
     Returns:
-        {"models": {name: {MODEL_FIELDS...}}, "ratios": {...}, "tokens": {"encoder", "decoder"}}.
+        {"models": {name: {MODEL_FIELDS...}}, "ratios": {pair: {figure: value}}, "ratio_ci95": {pair:
+        {timed figure: [low, high]}} (see `ratio_interval`), "tokens": {"encoder", "decoder"}, ...}.
     """
     device = torch.device(settings.device)
     policies = {name: build_policy(name, settings) for name in settings.models}
@@ -786,14 +796,6 @@ def benchmark_policies(settings: BenchmarkSettings) -> dict[str, Any]:
             if bench.name in settings.profile_models
         }
     return results
-
-
-# Ratio name -> model field, for the timed figures (ratios of medians, with a bootstrap interval).
-TIMED_RATIO_FIGURES = {
-    "chunk_latency": "chunk_latency_ms",
-    "select_action_per_step": "select_action_ms_per_step",
-    "train_step": "train_step_ms",
-}
 
 
 def policy_ratios(models: dict[str, dict[str, Any]]) -> dict[str, dict[str, float]]:
@@ -903,7 +905,7 @@ def benchmark_moe_layer(settings: BenchmarkSettings) -> dict[str, Any]:
 
     Returns:
         {"dims", "macs_per_token": {"moe", "moe_router", "dense"}, "cases": [{batch, stack, tokens, mode,
-        moe_ms, dense_ms, ratio}]}.
+        moe_ms, dense_ms, ratio, ratio_ci95, ratio_of_min}]}.
     """
     device = torch.device(settings.device)
     dim, ff = settings.layer_dims
@@ -985,22 +987,23 @@ POLICY_TARGET = 1.10
 DIFFUSION_TARGET = 16.0
 
 
-def _target(
-    name: str, value: float, ci95: list[float] | None, threshold: float, upper: bool
-) -> dict[str, Any]:
-    """One target row. `decided`: the whole 95% interval lies on one side of the threshold, so the verdict
-    does not hinge on this run's noise."""
+def _target(name: str, value: float, ci95: list[float], threshold: float, at_most: bool) -> dict[str, Any]:
+    """One target row: `value <= threshold` (at_most) or `value >= threshold` (not at_most).
+
+    `decided`: the whole 95% interval lies on one side of the threshold, so the verdict does not hinge on this
+    run's noise.
+    """
 
     def meets(x: float) -> bool:
-        return x <= threshold if upper else x >= threshold
+        return x <= threshold if at_most else x >= threshold
 
     return {
         "target": name,
         "value": value,
         "ci95": ci95,
-        "threshold": f"{'<=' if upper else '>='} {threshold}",
+        "threshold": f"{'<=' if at_most else '>='} {threshold}",
         "met": meets(value),
-        "decided": ci95 is not None and meets(ci95[0]) == meets(ci95[1]),
+        "decided": meets(ci95[0]) == meets(ci95[1]),
     }
 
 
@@ -1010,9 +1013,9 @@ def evaluate_targets(results: dict[str, Any]) -> list[dict[str, Any]]:
         _target(
             f"MoE layer / dense layer, {case['mode']}, {case['stack']} tokens, batch {case['batch']}",
             case["ratio"],
-            case.get("ratio_ci95"),
+            case["ratio_ci95"],
             LAYER_TARGET,
-            upper=True,
+            at_most=True,
         )
         for case in results.get("layer", {}).get("cases", [])
     ]
@@ -1023,9 +1026,9 @@ def evaluate_targets(results: dict[str, Any]) -> list[dict[str, Any]]:
                 _target(
                     f"MEAT / FLOP-matched dense ACT, {figure}",
                     ratios["meat/dense_act"][figure],
-                    intervals.get("meat/dense_act", {}).get(figure),
+                    intervals["meat/dense_act"][figure],
                     POLICY_TARGET,
-                    upper=True,
+                    at_most=True,
                 )
             )
     if "diffusion/meat" in ratios:
@@ -1033,9 +1036,9 @@ def evaluate_targets(results: dict[str, Any]) -> list[dict[str, Any]]:
             _target(
                 "Diffusion / MEAT, chunk_latency",
                 ratios["diffusion/meat"]["chunk_latency"],
-                intervals.get("diffusion/meat", {}).get("chunk_latency"),
+                intervals["diffusion/meat"]["chunk_latency"],
                 DIFFUSION_TARGET,
-                upper=False,
+                at_most=False,
             )
         )
     return targets
@@ -1113,8 +1116,8 @@ def _spread(stats: dict[str, Any], unit: float = 1.0, digits: int = 1) -> str:
     return f"{median} ({low}–{high})"
 
 
-def _interval(ci95: list[float] | None) -> str:
-    return "–" if ci95 is None else f"{ci95[0]:.3f}–{ci95[1]:.3f}"
+def _interval(ci95: list[float], digits: int = 3) -> str:
+    return f"{ci95[0]:.{digits}f}–{ci95[1]:.{digits}f}"
 
 
 def _millions(value: float | None) -> str:
@@ -1167,8 +1170,7 @@ def markdown_report(results: dict[str, Any]) -> str:
             for pair, r in results["ratios"].items():
                 ci = results["ratio_ci95"][pair]
                 timed = " | ".join(
-                    f"{r[figure]:.2f} ({ci[figure][0]:.2f}–{ci[figure][1]:.2f})"
-                    for figure in TIMED_RATIO_FIGURES
+                    f"{r[figure]:.2f} ({_interval(ci[figure], digits=2)})" for figure in TIMED_RATIO_FIGURES
                 )
                 lines.append(
                     f"| {pair} | {timed} | {r['params_total']:.2f} | {r['params_active_per_token']:.2f} "
