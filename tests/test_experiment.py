@@ -66,7 +66,7 @@ def test_comparison_plans_hold_the_four_models(path):
 def test_calibration_plan_differs_from_cpu_transfer_cube_only_in_steps_and_models():
     calibration = experiment.load_plan(PLANS / "cpu_calibration.yaml")
     reference = experiment.load_plan(PLANS / "cpu_transfer_cube.yaml")
-    assert set(calibration.models) == {"act", "meat"}
+    assert set(calibration.models) == {"act", "meat", "dense_act"}
     assert all(calibration.models[name] == reference.models[name] for name in calibration.models)
     assert calibration.routing == reference.routing
     assert calibration.train.steps == 2 * reference.train.steps
