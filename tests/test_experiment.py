@@ -44,15 +44,15 @@ def test_meat_defaults_match_meatconfig():
     assert {key: defaults[key] for key in experiment.MEAT_DEFAULTS} == experiment.MEAT_DEFAULTS
 
 
-COMPARISON_PLANS = sorted(p for p in PLANS.glob("*.yaml") if p.name != "cpu_calibration.yaml")
+COMMITTED_PLANS = sorted(PLANS.glob("*.yaml"))
 
 
-@pytest.mark.parametrize("path", sorted(PLANS.glob("*.yaml")), ids=lambda p: p.name)
+@pytest.mark.parametrize("path", COMMITTED_PLANS, ids=lambda p: p.name)
 def test_committed_plans_validate(path):
     assert experiment.plan_runs(experiment.load_plan(path))
 
 
-@pytest.mark.parametrize("path", COMPARISON_PLANS, ids=lambda p: p.name)
+@pytest.mark.parametrize("path", COMMITTED_PLANS, ids=lambda p: p.name)
 def test_comparison_plans_hold_the_four_models(path):
     plan = experiment.load_plan(path)
     assert {"act", "meat", "meat_aux_free", "dense_act"} <= set(plan.models)
@@ -63,11 +63,10 @@ def test_comparison_plans_hold_the_four_models(path):
     assert len(plan.seeds) == 3 and plan.eval.n_episodes == 50
 
 
-def test_calibration_plan_differs_from_cpu_transfer_cube_only_in_steps_and_models():
+def test_calibration_plan_differs_from_cpu_transfer_cube_only_in_steps():
     calibration = experiment.load_plan(PLANS / "cpu_calibration.yaml")
     reference = experiment.load_plan(PLANS / "cpu_transfer_cube.yaml")
-    assert set(calibration.models) == {"act", "meat", "dense_act"}
-    assert all(calibration.models[name] == reference.models[name] for name in calibration.models)
+    assert (calibration.models, calibration.comparisons) == (reference.models, reference.comparisons)
     assert calibration.routing == reference.routing
     assert calibration.train.steps == 2 * reference.train.steps
     assert dataclasses.replace(calibration.train, steps=reference.train.steps) == reference.train

@@ -1,8 +1,8 @@
-# Calibration for the CPU-scale plans (issue 6, step 3): ACT, MEAT and dense ACT on scripted Transfer Cube at twice the
+# Calibration for the CPU-scale plans (issue 6, step 3): cpu_transfer_cube's four models on scripted Transfer Cube at twice the
 # training budget of cpu_transfer_cube.yaml (4000 steps instead of 2000), its setting otherwise, to see whether
 # more steps lift ACT's Transfer success from the ~6% it reaches at 2000, and whether MEAT's difference to ACT
 # changes once the final stage is learned at all (and against the FLOP-matched dense ACT). ACT ran first
-# (seeds 0-1), MEAT and ACT seed 2 later, then the dense ACT:
+# (seeds 0-1), MEAT and ACT seed 2 later, then the dense ACT, then MEAT with aux-free balancing:
 #   .venv/bin/python -m lerobot_meat.experiment run examples/plans/cpu_calibration.yaml --only 'transfer_cube/act/seed_0'
 # The plan records its own dataset (the same seeds 0..49, so the same layouts; trajectories recorded before the
 # lockstep runner differ slightly, docs/scripted_data.md). To compare on exactly cpu_transfer_cube's
@@ -11,7 +11,7 @@
 #   ln -s ../../cpu_transfer_cube/data/transfer_cube outputs/experiments/cpu_calibration/data/transfer_cube
 # The 2000-step reference is cpu_transfer_cube (Table 1 in docs/results.md). Results: docs/results.md.
 name: cpu_calibration
-description: ACT, MEAT and dense ACT at 4000 steps on scripted Transfer Cube (cpu_transfer_cube's setting otherwise), calibration
+description: ACT, MEAT, MEAT aux-free and dense ACT at 4000 steps on scripted Transfer Cube (cpu_transfer_cube's setting otherwise), calibration
 output_dir: outputs/experiments/cpu_calibration
 tasks: [transfer_cube]
 seeds: [0, 1, 2]
@@ -56,9 +56,13 @@ models:
     type: act
   meat:
     type: meat              # 4 experts, top-2, 1 shared expert, aux loss (MEATConfig defaults)
+  meat_aux_free:
+    type: meat
+    flags: {load_balancing: aux_free}
   dense_act:
     type: act
     flop_match: meat        # dim_feedforward = 512 * (top_k 2 + shared 1) = 1536
 baseline: act
 comparisons:
   - [meat, dense_act]       # specialisation, or just the extra active compute?
+  - [meat, meat_aux_free]
