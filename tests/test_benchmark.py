@@ -191,3 +191,27 @@ def test_cli_layer_only_and_flags(tmp_path):
     assert sorted({case["batch"] for case in results["layer"]["cases"]}) == [1, 3]
     assert all(case["moe_ms"]["n"] == 3 for case in results["layer"]["cases"])
     assert (tmp_path / "layer.md").exists()
+
+
+@pytest.mark.parametrize("device", ["tpu", "cuda:x", "meta"])
+def test_unknown_device_is_refused_with_the_allowed_values(device):
+    with pytest.raises(ValueError, match=r"device must be cpu, cuda or cuda:N"):
+        benchmark.BenchmarkSettings(device=device)
+
+
+def test_cuda_without_a_gpu_is_refused_at_the_command_line(monkeypatch, tmp_path, capsys):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    output = tmp_path / "bench.json"
+    with pytest.raises(SystemExit) as exit_info:
+        benchmark.main(["--quick", "--device", "cuda", "--output", str(output)])
+    assert exit_info.value.code == 2
+    assert "device 'cuda': CUDA is not available" in capsys.readouterr().err
+    assert not output.exists()
+
+
+def test_cuda_index_beyond_the_visible_devices_is_refused(monkeypatch):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
+    with pytest.raises(ValueError, match=r"device 'cuda:3': there are only 1 CUDA device"):
+        benchmark.BenchmarkSettings(device="cuda:3")
+    assert benchmark.BenchmarkSettings(device="cuda:0").device == "cuda:0"

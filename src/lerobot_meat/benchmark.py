@@ -206,6 +206,7 @@ class BenchmarkSettings:
     profile_models: tuple[str, ...] = ("meat", "dense_act")
 
     def __post_init__(self) -> None:
+        self._check_device()
         unknown = [name for name in self.models if name not in MODEL_NAMES]
         if unknown or not self.models:
             raise ValueError(f"models must be a non-empty subset of {MODEL_NAMES}, got {list(self.models)}")
@@ -213,6 +214,24 @@ class BenchmarkSettings:
             raise ValueError(f"optimizer must be fused, foreach or for-loop, got {self.optimizer!r}")
         if self.repetitions < 1 or self.layer_repetitions < 1 or self.batch_size < 1 or self.warmup < 0:
             raise ValueError("repetitions, layer_repetitions and batch_size must be >= 1, warmup >= 0")
+
+    def _check_device(self) -> None:
+        # Fail here, not minutes later inside model construction (LeRobot's configs would even fall back to
+        # the CPU with a warning, and the timings would silently be CPU timings).
+        allowed = f"device must be cpu, cuda or cuda:N, got {self.device!r}"
+        try:
+            device = torch.device(self.device)
+        except RuntimeError as error:
+            raise ValueError(allowed) from error
+        if device.type not in ("cpu", "cuda"):
+            raise ValueError(allowed)
+        if device.type == "cuda":
+            if not torch.cuda.is_available():
+                raise ValueError(f"device {self.device!r}: CUDA is not available here; use --device cpu")
+            if device.index is not None and device.index >= torch.cuda.device_count():
+                raise ValueError(
+                    f"device {self.device!r}: there are only {torch.cuda.device_count()} CUDA device(s)"
+                )
 
     @property
     def camera_keys(self) -> list[str]:
@@ -1322,8 +1341,13 @@ def settings_from_args(args: argparse.Namespace) -> BenchmarkSettings:
 
 def main(argv: list[str] | None = None) -> int:
     """`lerobot-meat-bench`: run, print the Markdown tables, optionally write JSON / Markdown files."""
-    args = _parser().parse_args(argv)
-    results = run_benchmark(settings_from_args(args))
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        settings = settings_from_args(args)
+    except ValueError as error:
+        parser.error(str(error))
+    results = run_benchmark(settings)
     report = markdown_report(results)
     print(report)
     if args.output is not None:
