@@ -2,6 +2,7 @@
 
 import json
 import math
+import mmap
 
 import pytest
 import torch
@@ -74,6 +75,7 @@ def test_quick_run_has_every_field_for_every_model(quick_results):
     for case in layer["cases"]:
         assert case["ratio"] > 0 and set(STAT_FIELDS) <= set(case["moe_ms"]) and case["moe_ms"]["n"] == 2
         assert 0 < case["ratio_ci95"][0] <= case["ratio_ci95"][1]
+        assert case["moe_page_faults"] >= 0 and case["dense_page_faults"] >= 0
     assert [case["tokens"] for case in layer["cases"][::2]] == [10, 3, 20, 6]
     # Layer cases + MEAT/dense chunk and train + Diffusion/MEAT chunk; `met` is computed, never asserted.
     assert len(quick_results["targets"]) == 8 + 3
@@ -215,3 +217,27 @@ def test_cuda_index_beyond_the_visible_devices_is_refused(monkeypatch):
     with pytest.raises(ValueError, match=r"device 'cuda:3': there are only 1 CUDA device"):
         benchmark.BenchmarkSettings(device="cuda:3")
     assert benchmark.BenchmarkSettings(device="cuda:0").device == "cuda:0"
+
+
+class _TouchesFreshMemory(torch.nn.Module):
+    """Maps 16 MiB of fresh anonymous memory per call and writes one byte per 4 KiB: 4096 page faults.
+
+    (A large tensor would not do: after earlier tests glibc may serve it from already-resident heap.)
+    """
+
+    def forward(self, x):
+        with mmap.mmap(-1, 16 * 2**20) as fresh:
+            for offset in range(0, len(fresh), 4096):
+                fresh[offset] = 1
+        return x
+
+
+def test_layer_timing_counts_the_page_faults_of_each_layer():
+    x = torch.zeros(2, 1, 4)  # (S, B, D)
+    layers = {"fresh_memory": _TouchesFreshMemory(), "identity": torch.nn.Identity()}
+    times, faults = benchmark._time_layers_interleaved(
+        layers, x, torch.zeros_like(x), "inference", repetitions=3, device=torch.device("cpu")
+    )
+    assert all(len(times[name]) == len(faults[name]) == 3 for name in layers)
+    assert min(faults["fresh_memory"]) >= 4096
+    assert min(faults["fresh_memory"]) > 10 * max(faults["identity"]), faults

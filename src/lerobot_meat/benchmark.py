@@ -34,6 +34,7 @@ import json
 import math
 import os
 import platform
+import resource
 import statistics
 import sys
 import threading
@@ -902,17 +903,28 @@ def _time_layers_interleaved(
     mode: str,
     repetitions: int,
     device: torch.device,
-) -> dict[str, list[float]]:
-    """Seconds per call of each layer (see `_layer_call`), alternating layers in a rotating order."""
+) -> tuple[dict[str, list[float]], dict[str, list[int]]]:
+    """Seconds and minor page faults per call of each layer (see `_layer_call`), layers in a rotating order.
+
+    The page faults are the process's (getrusage): memory the allocator took back from the OS and touches
+    again, kernel time that torch.profiler does not attribute to any op.
+    """
     calls = {name: _layer_call(layer, x, upstream, mode) for name, layer in layers.items()}
     for call in calls.values():
         for _ in range(2):  # warm-up: the first calls allocate and pick kernels
             call()
     times: dict[str, list[float]] = {name: [] for name in layers}
+    faults: dict[str, list[int]] = {name: [] for name in layers}
     for rep in range(repetitions):
         for name in _rotated(list(layers), rep):
+            faults_before = _minor_page_faults()
             times[name].append(time_call(calls[name], device))
-    return times
+            faults[name].append(_minor_page_faults() - faults_before)
+    return times, faults
+
+
+def _minor_page_faults() -> int:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 
 
 def benchmark_moe_layer(settings: BenchmarkSettings) -> dict[str, Any]:
@@ -924,7 +936,8 @@ def benchmark_moe_layer(settings: BenchmarkSettings) -> dict[str, Any]:
 
     Returns:
         {"dims", "macs_per_token": {"moe", "moe_router", "dense"}, "cases": [{batch, stack, tokens, mode,
-        moe_ms, dense_ms, ratio, ratio_ci95, ratio_of_min}]}.
+        moe_ms, dense_ms, ratio, ratio_ci95, ratio_of_min, moe_page_faults, dense_page_faults}]}
+        (page faults: median minor page faults per call, see `_time_layers_interleaved`).
     """
     device = torch.device(settings.device)
     dim, ff = settings.layer_dims
@@ -943,7 +956,7 @@ def benchmark_moe_layer(settings: BenchmarkSettings) -> dict[str, Any]:
             x = torch.randn(seq_len, batch, dim, generator=generator).to(device)  # (S, B, D)
             upstream = torch.randn(seq_len, batch, dim, generator=generator).to(device)
             for mode in ("inference", "forward_backward"):
-                times = _time_layers_interleaved(
+                times, faults = _time_layers_interleaved(
                     {"moe": moe, "dense": dense}, x, upstream, mode, settings.layer_repetitions, device
                 )
                 moe_ms, dense_ms = summarize(times["moe"]), summarize(times["dense"])
@@ -960,6 +973,8 @@ def benchmark_moe_layer(settings: BenchmarkSettings) -> dict[str, Any]:
                         # Contention from other processes only adds time: the ratio of the fastest runs is
                         # a second, less noisy estimate of the intrinsic cost.
                         "ratio_of_min": moe_ms["min"] / dense_ms["min"],
+                        "moe_page_faults": statistics.median(faults["moe"]),
+                        "dense_page_faults": statistics.median(faults["dense"]),
                     }
                 )
                 progress.update()
@@ -1208,14 +1223,16 @@ def markdown_report(results: dict[str, Any]) -> str:
         )
         lines += [
             "",
-            "| Batch | Stack | Tokens | Mode | MoE (ms) | Dense (ms) | MoE / dense | 95% CI |",
-            "|---|---|---|---|---|---|---|---|",
+            "| Batch | Stack | Tokens | Mode | MoE (ms) | Dense (ms) | MoE / dense | 95% CI "
+            "| Page faults / call, MoE / dense |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         for case in layer["cases"]:
             lines.append(
                 f"| {case['batch']} | {case['stack']} | {case['tokens']} | {case['mode']} "
                 f"| {_spread(case['moe_ms'], digits=2)} | {_spread(case['dense_ms'], digits=2)} "
-                f"| {case['ratio']:.3f} | {_interval(case['ratio_ci95'])} |"
+                f"| {case['ratio']:.3f} | {_interval(case['ratio_ci95'])} "
+                f"| {case['moe_page_faults']:g} / {case['dense_page_faults']:g} |"
             )
         lines.append("")
     profiles = {
