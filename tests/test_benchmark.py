@@ -43,6 +43,7 @@ def check_model_entries(results: dict, repetitions: int) -> None:
         assert model["memory"]["weights_mb"] > 0
         assert model["memory"]["train_peak_mb"] >= model["memory"]["weights_mb"]
         assert model["memory"]["optimizer_state_mb"] > 0  # AdamW state exists after the warm-up steps
+        assert model["chunk_page_faults"] >= 0 and model["train_step_page_faults"] >= 0
         assert model["params_total"] >= model["params_active_per_token"] > 0
         assert model["chunk_gflops"] > 0 and model["control_rate_hz"] > 0
         if name == "diffusion":  # no transformer FFN to count
@@ -91,6 +92,7 @@ def test_quick_run_has_every_field_for_every_model(quick_results):
         "| Dense ACT (FLOP-matched) |",
         "| Diffusion Policy |",
         "| meat/act |",
+        "Minor page faults per call (median), chunk / train step: MEAT ",
     ):
         assert label in report
 

@@ -91,6 +91,8 @@ MODEL_FIELDS = (
     "select_action_max_step_ms",
     "control_rate_hz",
     "train_step_ms",
+    "chunk_page_faults",
+    "train_step_page_faults",
     "memory",
 )
 STAT_FIELDS = ("median", "mean", "min", "max", "q25", "q75", "n", "samples")
@@ -280,6 +282,17 @@ def time_call(fn: Callable[[], Any], device: torch.device) -> float:
     fn()
     _synchronize(device)
     return time.perf_counter() - start
+
+
+def time_and_count_faults(fn: Callable[[], Any], device: torch.device) -> tuple[float, int]:
+    """`time_call(fn, device)` and the process's minor page faults during it (getrusage).
+
+    Page faults are memory the allocator took back from the OS and now touches again: kernel time that
+    torch.profiler attributes to no op, and that depends on the process's allocation history.
+    """
+    faults_before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    seconds = time_call(fn, device)
+    return seconds, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults_before
 
 
 def summarize(seconds: list[float]) -> dict[str, Any]:
@@ -637,6 +650,7 @@ class PolicyBench:
         self.train_batch = inputs.diffusion_batch if self.is_diffusion else inputs.act_batch
         self.optimizer = make_optimizer(policy, settings.optimizer)
         self.times: dict[str, list[float]] = {"chunk": [], "select_mean": [], "select_max": [], "train": []}
+        self.page_faults: dict[str, list[int]] = {"chunk": [], "train": []}
         self.chunk_flops = 0
         self.chunk_length = 0
         self.memory: dict[str, Any] = {}
@@ -732,6 +746,9 @@ class PolicyBench:
             "select_action_max_step_ms": summarize(self.times["select_max"]),
             "control_rate_hz": 1e3 / select_mean["median"],
             "train_step_ms": summarize(self.times["train"]),
+            # Medians per call; see `time_and_count_faults`.
+            "chunk_page_faults": statistics.median(self.page_faults["chunk"]),
+            "train_step_page_faults": statistics.median(self.page_faults["train"]),
             "memory": self.memory,
         }
 
@@ -779,7 +796,9 @@ def benchmark_policies(settings: BenchmarkSettings) -> dict[str, Any]:
         for bench in order:
             progress.set_postfix_str(f"rep {rep + 1} chunk {bench.name}")
             bench.prepare_chunk()
-            bench.times["chunk"].append(time_call(bench.chunk, device))
+            seconds, page_faults = time_and_count_faults(bench.chunk, device)
+            bench.times["chunk"].append(seconds)
+            bench.page_faults["chunk"].append(page_faults)
             progress.update()
         for bench in order:
             progress.set_postfix_str(f"rep {rep + 1} select_action {bench.name}")
@@ -789,7 +808,9 @@ def benchmark_policies(settings: BenchmarkSettings) -> dict[str, Any]:
             progress.update()
         for bench in order:
             progress.set_postfix_str(f"rep {rep + 1} train {bench.name}")
-            bench.times["train"].append(time_call(bench.train_step, device))
+            seconds, page_faults = time_and_count_faults(bench.train_step, device)
+            bench.times["train"].append(seconds)
+            bench.page_faults["train"].append(page_faults)
             progress.update()
     progress.close()
 
@@ -904,11 +925,7 @@ def _time_layers_interleaved(
     repetitions: int,
     device: torch.device,
 ) -> tuple[dict[str, list[float]], dict[str, list[int]]]:
-    """Seconds and minor page faults per call of each layer (see `_layer_call`), layers in a rotating order.
-
-    The page faults are the process's (getrusage): memory the allocator took back from the OS and touches
-    again, kernel time that torch.profiler does not attribute to any op.
-    """
+    """Seconds and minor page faults per call of each layer (see `_layer_call`), in a rotating order."""
     calls = {name: _layer_call(layer, x, upstream, mode) for name, layer in layers.items()}
     for call in calls.values():
         for _ in range(2):  # warm-up: the first calls allocate and pick kernels
@@ -917,14 +934,10 @@ def _time_layers_interleaved(
     faults: dict[str, list[int]] = {name: [] for name in layers}
     for rep in range(repetitions):
         for name in _rotated(list(layers), rep):
-            faults_before = _minor_page_faults()
-            times[name].append(time_call(calls[name], device))
-            faults[name].append(_minor_page_faults() - faults_before)
+            seconds, page_faults = time_and_count_faults(calls[name], device)
+            times[name].append(seconds)
+            faults[name].append(page_faults)
     return times, faults
-
-
-def _minor_page_faults() -> int:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 
 
 def benchmark_moe_layer(settings: BenchmarkSettings) -> dict[str, Any]:
@@ -1194,7 +1207,11 @@ def markdown_report(results: dict[str, Any]) -> str:
                 f"| {_spread(model['train_step_ms'], digits=0)} | {memory['inference_peak_mb']:.0f} "
                 f"| {memory['train_peak_mb']:.0f} |"
             )
-        lines.append("")
+        faults = "; ".join(
+            f"{model['label']} {model['chunk_page_faults']:g} / {model['train_step_page_faults']:g}"
+            for model in results["models"].values()
+        )
+        lines += ["", f"Minor page faults per call (median), chunk / train step: {faults}.", ""]
         if results["ratios"]:
             lines += [
                 "| Ratio | Chunk latency | select_action / step | Train step | Params total | Active params "
