@@ -46,6 +46,7 @@ with torch.no_grad():
                 layers[rep % 6](inputs[m])
                 times[m].append(time.perf_counter() - start)
         ms = [statistics.median(times[m]) * 1e3 for m in ROWS]
-        (per_row, per_call), *_ = np.linalg.lstsq(np.array([[m, 1.0] for m in ROWS]), np.array(ms), rcond=None)
+        design = np.array([[m, 1.0] for m in ROWS])
+        (per_row, per_call), *_ = np.linalg.lstsq(design, np.array(ms), rcond=None)
         cells = " ".join(f"M={m}: {t:.2f} ms" for m, t in zip(ROWS, ms, strict=True))
         print(f"{label}: {cells}; fit {per_row * 1e3:.1f} us per row + {per_call:.3f} ms per call")
