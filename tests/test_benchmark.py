@@ -92,7 +92,8 @@ def test_quick_run_has_every_field_for_every_model(quick_results):
         "| Dense ACT (FLOP-matched) |",
         "| Diffusion Policy |",
         "| meat/act |",
-        "Minor page faults per call (median), chunk / train step: MEAT ",
+        "Host minor page faults per call (median), chunk / train step: MEAT ",
+        "| Host page faults / call, MoE / dense |",
     ):
         assert label in report
 
@@ -222,14 +223,17 @@ def test_cuda_index_beyond_the_visible_devices_is_refused(monkeypatch):
 
 
 class _TouchesFreshMemory(torch.nn.Module):
-    """Maps 16 MiB of fresh anonymous memory per call and writes one byte per 4 KiB: 4096 page faults.
+    """Maps 16 MiB of fresh anonymous memory per call and writes one byte per page: one fault per page.
 
     (A large tensor would not do: after earlier tests glibc may serve it from already-resident heap.)
     """
 
+    SIZE = 16 * 2**20
+
     def forward(self, x):
-        with mmap.mmap(-1, 16 * 2**20) as fresh:
-            for offset in range(0, len(fresh), 4096):
+        with mmap.mmap(-1, self.SIZE) as fresh:
+            fresh.madvise(mmap.MADV_NOHUGEPAGE)  # one fault per base page even where THP is "always"
+            for offset in range(0, self.SIZE, mmap.PAGESIZE):
                 fresh[offset] = 1
         return x
 
@@ -241,5 +245,21 @@ def test_layer_timing_counts_the_page_faults_of_each_layer():
         layers, x, torch.zeros_like(x), "inference", repetitions=3, device=torch.device("cpu")
     )
     assert all(len(times[name]) == len(faults[name]) == 3 for name in layers)
-    assert min(faults["fresh_memory"]) >= 4096
+    assert min(faults["fresh_memory"]) >= _TouchesFreshMemory.SIZE // mmap.PAGESIZE
     assert min(faults["fresh_memory"]) > 10 * max(faults["identity"]), faults
+
+
+def test_page_fault_medians_reach_the_right_figures(monkeypatch):
+    """Each figure's fault count comes from its own calls: chunk calls count 3, training steps 5, layers 7."""
+    timed = benchmark.time_and_count_faults
+
+    def fake_faults(fn, device):
+        seconds, _ = timed(fn, device)
+        return seconds, {"chunk": 3, "train_step": 5}.get(getattr(fn, "__name__", ""), 7)
+
+    monkeypatch.setattr(benchmark, "time_and_count_faults", fake_faults)
+    results = benchmark.run_benchmark(benchmark.quick_settings(models=("meat", "act"), layer_batches=(1,)))
+    for model in results["models"].values():
+        assert (model["chunk_page_faults"], model["train_step_page_faults"]) == (3.0, 5.0)
+    for case in results["layer"]["cases"]:
+        assert (case["moe_page_faults"], case["dense_page_faults"]) == (7.0, 7.0)

@@ -285,10 +285,12 @@ def time_call(fn: Callable[[], Any], device: torch.device) -> float:
 
 
 def time_and_count_faults(fn: Callable[[], Any], device: torch.device) -> tuple[float, int]:
-    """`time_call(fn, device)` and the process's minor page faults during it (getrusage).
+    """`time_call(fn, device)` and the process's minor (host) page faults during it (getrusage).
 
-    Page faults are memory the allocator took back from the OS and now touches again: kernel time that
-    torch.profiler attributes to no op, and that depends on the process's allocation history.
+    A minor fault is the first touch of a page newly obtained from the OS: a fresh mmap, or heap regrown after
+    glibc trimmed it. How many a call pays depends on the process's allocation history, not on the model, and
+    their kernel time (about 3 µs each on the 2-core VM) lands inside whichever op touches the page. Host
+    memory only: on CUDA the count says nothing about device memory.
     """
     faults_before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     seconds = time_call(fn, device)
@@ -747,8 +749,8 @@ class PolicyBench:
             "control_rate_hz": 1e3 / select_mean["median"],
             "train_step_ms": summarize(self.times["train"]),
             # Medians per call; see `time_and_count_faults`.
-            "chunk_page_faults": statistics.median(self.page_faults["chunk"]),
-            "train_step_page_faults": statistics.median(self.page_faults["train"]),
+            "chunk_page_faults": float(statistics.median(self.page_faults["chunk"])),
+            "train_step_page_faults": float(statistics.median(self.page_faults["train"])),
             "memory": self.memory,
         }
 
@@ -986,8 +988,8 @@ def benchmark_moe_layer(settings: BenchmarkSettings) -> dict[str, Any]:
                         # Contention from other processes only adds time: the ratio of the fastest runs is
                         # a second, less noisy estimate of the intrinsic cost.
                         "ratio_of_min": moe_ms["min"] / dense_ms["min"],
-                        "moe_page_faults": statistics.median(faults["moe"]),
-                        "dense_page_faults": statistics.median(faults["dense"]),
+                        "moe_page_faults": float(statistics.median(faults["moe"])),
+                        "dense_page_faults": float(statistics.median(faults["dense"])),
                     }
                 )
                 progress.update()
@@ -1208,10 +1210,10 @@ def markdown_report(results: dict[str, Any]) -> str:
                 f"| {memory['train_peak_mb']:.0f} |"
             )
         faults = "; ".join(
-            f"{model['label']} {model['chunk_page_faults']:g} / {model['train_step_page_faults']:g}"
+            f"{model['label']} {model['chunk_page_faults']:.0f} / {model['train_step_page_faults']:.0f}"
             for model in results["models"].values()
         )
-        lines += ["", f"Minor page faults per call (median), chunk / train step: {faults}.", ""]
+        lines += ["", f"Host minor page faults per call (median), chunk / train step: {faults}.", ""]
         if results["ratios"]:
             lines += [
                 "| Ratio | Chunk latency | select_action / step | Train step | Params total | Active params "
@@ -1241,7 +1243,7 @@ def markdown_report(results: dict[str, Any]) -> str:
         lines += [
             "",
             "| Batch | Stack | Tokens | Mode | MoE (ms) | Dense (ms) | MoE / dense | 95% CI "
-            "| Page faults / call, MoE / dense |",
+            "| Host page faults / call, MoE / dense |",
             "|---|---|---|---|---|---|---|---|---|",
         ]
         for case in layer["cases"]:
@@ -1249,7 +1251,7 @@ def markdown_report(results: dict[str, Any]) -> str:
                 f"| {case['batch']} | {case['stack']} | {case['tokens']} | {case['mode']} "
                 f"| {_spread(case['moe_ms'], digits=2)} | {_spread(case['dense_ms'], digits=2)} "
                 f"| {case['ratio']:.3f} | {_interval(case['ratio_ci95'])} "
-                f"| {case['moe_page_faults']:g} / {case['dense_page_faults']:g} |"
+                f"| {case['moe_page_faults']:.0f} / {case['dense_page_faults']:.0f} |"
             )
         lines.append("")
     profiles = {
