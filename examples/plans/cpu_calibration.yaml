@@ -1,5 +1,5 @@
-# Calibration for the CPU-scale plans (issue 6, step 3): cpu_transfer_cube's four models on scripted Transfer Cube at twice the
-# training budget of cpu_transfer_cube.yaml (4000 steps instead of 2000), its setting otherwise, to see whether
+# Calibration for the CPU-scale plans (issue 6, step 3): cpu_transfer_cube's four models on scripted Transfer
+# Cube at twice the training budget of cpu_transfer_cube.yaml (4000 steps instead of 2000), its setting otherwise, to see whether
 # more steps lift ACT's Transfer success from the ~6% it reaches at 2000, and whether MEAT's difference to ACT
 # changes once the final stage is learned at all (and against the FLOP-matched dense ACT). ACT ran first
 # (seeds 0-1), MEAT and ACT seed 2 later, then the dense ACT, then MEAT with aux-free balancing:

@@ -288,9 +288,9 @@ def time_and_count_faults(fn: Callable[[], Any], device: torch.device) -> tuple[
     """`time_call(fn, device)` and the process's minor (host) page faults during it (getrusage).
 
     A minor fault is the first touch of a page newly obtained from the OS: a fresh mmap, or heap regrown after
-    glibc trimmed it. How many a call pays depends on the process's allocation history, not on the model, and
-    their kernel time (about 3 µs each on the 2-core VM) lands inside whichever op touches the page. Host
-    memory only: on CUDA the count says nothing about device memory.
+    glibc trimmed it. How many a call pays depends on the process's allocation history as well as on the
+    model, and their kernel time (about 3 µs each on the 2-core VM) lands inside whichever op touches the
+    page. Host memory only: on CUDA the count says nothing about device memory.
     """
     faults_before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     seconds = time_call(fn, device)
