@@ -1,0 +1,89 @@
+"""Sixth-session follow-up to s5_weight_cost.py: is the per-call part b of time = a * M + b packing or DRAM?
+
+Run with the project's venv on an idle machine: `.venv/bin/python docs/benchmark_runs/s6_small_m.py`.
+Times an M x 512 input through 512 -> 3200 (an expert's linear1) and 512 -> 9600 (the dense layer's) layers,
+as s5_weight_cost.py does, in five variants:
+  - `nn.Linear`, six in rotation, a 48 MiB buffer written between calls (weights from DRAM, as in s5);
+  - the same with the buffer only read between calls (no dirty lines to write back);
+  - one `nn.Linear` with nothing in between, M cycling 25..400 (its 6.25 MiB stay in the 32 MiB L3);
+  - one `nn.Linear` called 30 times in a row at the same M (session 1's "in isolation" setting);
+  - MKL's own pre-packed SGEMM (`torch.ops.mkl._mkl_reorder_linear_weight` / `_mkl_linear`, which
+    `torch.jit.freeze` uses on CPU), packed once for M = 50 and M = 100, weights from DRAM.
+If b were MKL packing the weights on every call, the pre-packed variant would lose it; if it were reading the
+weights from DRAM, the cache-warm one would. Output of the sixth session's run: s6_small_m.txt.
+"""
+
+import statistics
+import time
+
+import numpy as np
+import torch
+
+torch.set_num_threads(1)
+torch.manual_seed(0)
+
+ROWS = (25, 50, 100, 200, 400)
+evict = torch.empty(48 * 2**20 // 4)
+inputs = {m: torch.randn(m, 512) for m in ROWS}
+
+
+class MKLPacked(torch.nn.Module):
+    """A Linear whose weight MKL packed once (cblas_sgemm_pack) for `batch_size` rows."""
+
+    def __init__(self, layer: torch.nn.Linear, batch_size: int) -> None:
+        super().__init__()
+        self.weight, self.bias, self.batch_size = layer.weight.detach(), layer.bias.detach(), batch_size
+        self.packed = torch.ops.mkl._mkl_reorder_linear_weight(self.weight, batch_size)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.ops.mkl._mkl_linear(x, self.packed, self.weight, self.bias, self.batch_size)
+
+
+def fit(label: str, layers: list[torch.nn.Module], between: str) -> None:
+    """Median ms per call at each M and the line a * M + b.
+
+    `between`: what happens to the 48 MiB buffer between calls (write, read or none), or "repeat": no buffer,
+    and the 30 calls at one M run back to back instead of cycling through the M values.
+    """
+    times = {m: [] for m in ROWS}
+    if between == "repeat":
+        order = [(rep, m) for m in ROWS for rep in range(30)]
+    else:
+        order = [(rep, m) for rep in range(30) for m in ROWS]
+    with torch.no_grad():
+        for rep, m in order:
+            if between == "write":
+                evict.fill_(rep)
+            elif between == "read":
+                evict.sum()
+            start = time.perf_counter()
+            layers[rep % len(layers)](inputs[m])
+            times[m].append(time.perf_counter() - start)
+    ms = [statistics.median(times[m]) * 1e3 for m in ROWS]
+    (per_row, per_call), *_ = np.linalg.lstsq(np.array([[m, 1.0] for m in ROWS]), np.array(ms), rcond=None)
+    flops = [2 * m * layers[0].weight.numel() / (t * 1e-3) / 1e9 for m, t in zip(ROWS, ms, strict=True)]
+    cells = " / ".join(f"{t:.2f}" for t in ms)
+    rates = " / ".join(f"{f:.0f}" for f in flops)
+    fitted = f"fit {per_row * 1e3:.1f} us/row + {per_call:.3f} ms"
+    print(f"{label} [{between}]: ms {cells}; GFLOP/s {rates}; {fitted}")
+
+
+expert = [torch.nn.Linear(512, 3200) for _ in range(6)]
+x = torch.randn(50, 512)
+with torch.no_grad():
+    for batch_size in (50, 100):
+        diff = (MKLPacked(expert[0], batch_size)(x) - expert[0](x)).abs().max().item()
+        print(f"MKL packed for M={batch_size}, called with M=50: max |diff| to nn.Linear {diff:.3g}")
+print(f"M = {' / '.join(map(str, ROWS))}")
+fit("nn.Linear 512x3200, 6 in rotation", expert, "write")
+fit("nn.Linear 512x3200, 6 in rotation", expert, "read")
+fit("nn.Linear 512x3200, one, cache-warm", expert[:1], "none")
+fit("nn.Linear 512x3200, one, same call in a row", expert[:1], "repeat")
+for batch_size in (50, 100):
+    packed = [MKLPacked(e, batch_size) for e in expert]
+    fit(f"MKL pre-packed (M={batch_size}) 512x3200, 6 in rotation", packed, "write")
+dense = [torch.nn.Linear(512, 9600) for _ in range(3)]
+fit("nn.Linear 512x9600, 3 in rotation", dense, "write")
+fit("nn.Linear 512x9600, one, cache-warm", dense[:1], "none")
+fit("nn.Linear 512x9600, one, same call in a row", dense[:1], "repeat")
+fit("MKL pre-packed (M=100) 512x9600, 3 in rotation", [MKLPacked(d, 100) for d in dense], "write")
