@@ -2,7 +2,8 @@
 # Cube at twice the training budget of cpu_transfer_cube.yaml (4000 steps instead of 2000), its setting otherwise, to see whether
 # more steps lift ACT's Transfer success from the ~6% it reaches at 2000, and whether MEAT's difference to ACT
 # changes once the final stage is learned at all (and against the FLOP-matched dense ACT). ACT ran first
-# (seeds 0-1), MEAT and ACT seed 2 later, then the dense ACT, then MEAT with aux-free balancing:
+# (seeds 0-1), MEAT and ACT seed 2 later, then the dense ACT, then MEAT with aux-free balancing; seeds 3-4
+# were added later for MEAT and ACT (the baseline comparison), the other two models have seeds 0-2 only:
 #   .venv/bin/python -m lerobot_meat.experiment run examples/plans/cpu_calibration.yaml --only 'transfer_cube/act/seed_0'
 # The plan records its own dataset (the same seeds 0..49, so the same layouts; trajectories recorded before the
 # lockstep runner differ slightly, docs/scripted_data.md). To compare on exactly cpu_transfer_cube's
@@ -14,7 +15,7 @@ name: cpu_calibration
 description: ACT, MEAT, MEAT aux-free and dense ACT at 4000 steps on scripted Transfer Cube (cpu_transfer_cube's setting otherwise), calibration
 output_dir: outputs/experiments/cpu_calibration
 tasks: [transfer_cube]
-seeds: [0, 1, 2]
+seeds: [0, 1, 2, 3, 4]
 observation:
   cameras: []
   environment_state: true
