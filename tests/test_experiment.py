@@ -60,14 +60,15 @@ def test_comparison_plans_hold_the_four_models(path):
     meat = plan.models["meat"].flags
     assert plan.models["dense_act"].flags["dim_feedforward"] == meat["dim_feedforward"] * 3
     assert ("meat", "dense_act") in plan.comparisons and ("meat", "act") in plan.comparisons
-    assert len(plan.seeds) == 3 and plan.eval.n_episodes == 50
+    assert len(plan.seeds) >= 3 and plan.eval.n_episodes == 50  # the paper's 3 seeds at least
 
 
-def test_calibration_plan_differs_from_cpu_transfer_cube_only_in_steps():
+def test_calibration_plan_differs_from_cpu_transfer_cube_only_in_steps_and_added_seeds():
     calibration = experiment.load_plan(PLANS / "cpu_calibration.yaml")
     reference = experiment.load_plan(PLANS / "cpu_transfer_cube.yaml")
     assert (calibration.models, calibration.comparisons) == (reference.models, reference.comparisons)
     assert calibration.routing == reference.routing
+    assert calibration.seeds[: len(reference.seeds)] == reference.seeds  # the same seeds, and more
     assert calibration.train.steps == 2 * reference.train.steps
     assert dataclasses.replace(calibration.train, steps=reference.train.steps) == reference.train
     assert (calibration.eval, calibration.dataset, calibration.observation) == (
