@@ -8,7 +8,8 @@ as s5_weight_cost.py does, in five variants:
   - one `nn.Linear` with nothing in between, M cycling 25..400 (its 6.25 MiB stay in the 32 MiB L3);
   - one `nn.Linear` called 30 times in a row at the same M (session 1's "in isolation" setting);
   - MKL's own pre-packed SGEMM (`torch.ops.mkl._mkl_reorder_linear_weight` / `_mkl_linear`, which
-    `torch.jit.freeze` uses on CPU), packed once for M = 50 and M = 100, weights from DRAM.
+    Inductor's CPU freezing pass uses), packed once per M (it only runs packed at that M), weights from DRAM.
+The 512 -> 9600 matrix runs the written-buffer, cache-warm, same-call and pre-packed variants.
 If b were MKL packing the weights on every call, the pre-packed variant would lose it; if it were reading the
 weights from DRAM, the cache-warm one would. Output of the sixth session's run: s6_small_m.txt.
 """
@@ -28,15 +29,20 @@ inputs = {m: torch.randn(m, 512) for m in ROWS}
 
 
 class MKLPacked(torch.nn.Module):
-    """A Linear whose weight MKL packed once (cblas_sgemm_pack) for `batch_size` rows."""
+    """A Linear whose weight MKL packed once (cblas_sgemm_pack) for each row count in ROWS.
 
-    def __init__(self, layer: torch.nn.Linear, batch_size: int) -> None:
+    `torch.ops.mkl._mkl_linear` runs the packed SGEMM only when the input has exactly the row count the
+    weight was packed for (otherwise it falls back to the plain call), so there is one packing per M.
+    """
+
+    def __init__(self, layer: torch.nn.Linear) -> None:
         super().__init__()
-        self.weight, self.bias, self.batch_size = layer.weight.detach(), layer.bias.detach(), batch_size
-        self.packed = torch.ops.mkl._mkl_reorder_linear_weight(self.weight, batch_size)
+        self.weight, self.bias = layer.weight.detach(), layer.bias.detach()
+        self.packed = {m: torch.ops.mkl._mkl_reorder_linear_weight(self.weight, m) for m in ROWS}
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.ops.mkl._mkl_linear(x, self.packed, self.weight, self.bias, self.batch_size)
+        rows = x.shape[0]
+        return torch.ops.mkl._mkl_linear(x, self.packed[rows], self.weight, self.bias, rows)
 
 
 def fit(label: str, layers: list[torch.nn.Module], between: str) -> None:
@@ -69,21 +75,18 @@ def fit(label: str, layers: list[torch.nn.Module], between: str) -> None:
 
 
 expert = [torch.nn.Linear(512, 3200) for _ in range(6)]
-x = torch.randn(50, 512)
 with torch.no_grad():
-    for batch_size in (50, 100):
-        diff = (MKLPacked(expert[0], batch_size)(x) - expert[0](x)).abs().max().item()
-        print(f"MKL packed for M={batch_size}, called with M=50: max |diff| to nn.Linear {diff:.3g}")
+    for m in ROWS:
+        diff = (MKLPacked(expert[0])(inputs[m]) - expert[0](inputs[m])).abs().max().item()
+        print(f"MKL pre-packed for M={m}: max |diff| to nn.Linear {diff:.3g}")
 print(f"M = {' / '.join(map(str, ROWS))}")
 fit("nn.Linear 512x3200, 6 in rotation", expert, "write")
 fit("nn.Linear 512x3200, 6 in rotation", expert, "read")
 fit("nn.Linear 512x3200, one, cache-warm", expert[:1], "none")
 fit("nn.Linear 512x3200, one, same call in a row", expert[:1], "repeat")
-for batch_size in (50, 100):
-    packed = [MKLPacked(e, batch_size) for e in expert]
-    fit(f"MKL pre-packed (M={batch_size}) 512x3200, 6 in rotation", packed, "write")
+fit("MKL pre-packed 512x3200, 6 in rotation", [MKLPacked(e) for e in expert], "write")
 dense = [torch.nn.Linear(512, 9600) for _ in range(3)]
 fit("nn.Linear 512x9600, 3 in rotation", dense, "write")
 fit("nn.Linear 512x9600, one, cache-warm", dense[:1], "none")
 fit("nn.Linear 512x9600, one, same call in a row", dense[:1], "repeat")
-fit("MKL pre-packed (M=100) 512x9600, 3 in rotation", [MKLPacked(d, 100) for d in dense], "write")
+fit("MKL pre-packed 512x9600, 3 in rotation", [MKLPacked(d) for d in dense], "write")
