@@ -225,7 +225,8 @@ class AlohaFastEnv(EnvConfig):
 
     @property
     def package_name(self) -> str:
-        return GYM_NAMESPACE
+        # LeRobot's make_env imports this when the gym id is not registered yet; importing it registers them.
+        return __name__
 
     @property
     def gym_id(self) -> str:
@@ -244,3 +245,6 @@ class AlohaFastEnv(EnvConfig):
             "render_mode": self.render_mode,
             "max_episode_steps": self.episode_length,
         }
+
+
+register_gym_envs()
