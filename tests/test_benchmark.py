@@ -115,6 +115,39 @@ def test_flop_matched_dense_model_has_meat_active_ffn_flops(quick_results):
     assert layer_macs["moe"] == layer_macs["dense"] and layer_macs["moe_router"] > 0
 
 
+def test_cuda_profile_counts_each_kernel_once():
+    """Kineto's averages hold a kernel as its own CUDA event and again in its launching op's device time."""
+    from types import SimpleNamespace
+
+    from torch.autograd import DeviceType
+
+    def event(key, device_type, device_us=0.0, cpu_us=0.0, count=2, annotation=False):
+        return SimpleNamespace(
+            key=key,
+            device_type=device_type,
+            self_device_time_total=device_us,
+            self_cpu_time_total=cpu_us,
+            count=count,
+            is_user_annotation=annotation,
+        )
+
+    events = [
+        event("aten::mm", DeviceType.CPU, device_us=600.0, cpu_us=40.0),
+        event("aten::add", DeviceType.CPU, device_us=200.0, cpu_us=20.0),
+        event("Optimizer.step#AdamW.step", DeviceType.CPU, device_us=200.0, cpu_us=10.0, annotation=True),
+        event("sm90_xmma_gemm_f32", DeviceType.CUDA, device_us=600.0),
+        event("vectorized_elementwise_kernel", DeviceType.CUDA, device_us=200.0),
+        event("Optimizer.step#AdamW.step", DeviceType.CUDA, device_us=200.0, annotation=True),
+    ]
+    cuda = benchmark.summarize_profile(events, on_cuda=True, n_calls=2)
+    assert cuda["total_ms"] == pytest.approx(0.4)  # (600 + 200) us over 2 calls, not 1.0 or 0.9
+    assert [op["op"] for op in cuda["ops"]] == ["aten::mm", "aten::add"]
+    assert cuda["ops"][0] == {"op": "aten::mm", "self_ms": pytest.approx(0.3), "calls": 1.0}
+    cpu = benchmark.summarize_profile(events[:3], on_cuda=False, n_calls=2, top=1)
+    assert cpu["total_ms"] == pytest.approx(0.035)
+    assert cpu["ops"] == [{"op": "aten::mm", "self_ms": pytest.approx(0.02), "calls": 1.0}]
+
+
 def test_ratio_interval_is_paired_by_repetition():
     # Both models slow down together in repetitions 2-3 (machine drift): every paired ratio is exactly 1.1,
     # so every bootstrap replicate of the ratio of medians is 1.1 too, however wide each model's own spread.

@@ -39,7 +39,7 @@ import statistics
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -57,6 +57,7 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.policies.utils import populate_queues
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 from torch import Tensor, nn
+from torch.autograd import DeviceType
 from torch.profiler import ProfilerActivity, profile
 from torch.utils.flop_counter import FlopCounterMode
 from tqdm.auto import tqdm
@@ -349,18 +350,42 @@ def profile_ops(
         for _ in range(n_calls):
             fn()
         _synchronize(device)
+    return summarize_profile(prof.key_averages(), on_cuda=device.type == "cuda", n_calls=n_calls, top=top)
 
-    def self_us(event: Any) -> float:
-        if device.type == "cuda":  # attribute renamed across torch versions
-            return getattr(event, "self_device_time_total", getattr(event, "self_cuda_time_total", 0.0))
-        return event.self_cpu_time_total
 
-    events = sorted(prof.key_averages(), key=self_us, reverse=True)
+def summarize_profile(
+    events: Iterable[Any], on_cuda: bool, n_calls: int = 1, top: int = 12
+) -> dict[str, Any]:
+    """`profile_ops`'s summary of torch.profiler's `key_averages()`: total and top ops, per call.
+
+    On CUDA, Kineto lists each kernel twice: as its own CUDA event and inside the self device time of the op
+    that launched it (user annotations such as the optimizer step add it once more). The total counts the
+    kernels once; the table lists ops (CPU events), each with the kernel time it launched.
+    """
+    events = list(events)
+    if on_cuda:
+        total_us = sum(
+            e.self_device_time_total
+            for e in events
+            if e.device_type == DeviceType.CUDA and not e.is_user_annotation
+        )
+        ops = [e for e in events if e.device_type == DeviceType.CPU and not e.is_user_annotation]
+
+        def self_us(event: Any) -> float:
+            return event.self_device_time_total
+    else:
+        total_us = sum(e.self_cpu_time_total for e in events)
+        ops = events
+
+        def self_us(event: Any) -> float:
+            return event.self_cpu_time_total
+
+    ops = sorted(ops, key=self_us, reverse=True)
     return {
-        "total_ms": sum(self_us(e) for e in events) / n_calls / 1e3,
+        "total_ms": total_us / n_calls / 1e3,
         "ops": [
             {"op": e.key, "self_ms": self_us(e) / n_calls / 1e3, "calls": e.count / n_calls}
-            for e in events[:top]
+            for e in ops[:top]
             if self_us(e) > 0
         ],
     }
