@@ -156,8 +156,12 @@ class SparseMoE(nn.Module):
             out = torch.zeros_like(tokens)
         # Group the T*K (token, slot) pairs by expert with one stable sort, instead of one boolean scan and
         # one host sync (nonzero) per expert: order[i] = t * K + k, sorted by chosen expert.
-        order = expert_indices.flatten().argsort(stable=True)
-        tokens_per_expert = torch.bincount(expert_indices.flatten(), minlength=self.n_experts).tolist()
+        chosen = expert_indices.flatten()  # (T*K,)
+        order = chosen.argsort(stable=True)
+        # Counted with index_add_ rather than bincount, which on CUDA reads its input's max back to the host:
+        # the split sizes are then this layer's only host sync.
+        counts = torch.zeros(self.n_experts, dtype=torch.long, device=chosen.device)
+        tokens_per_expert = counts.index_add_(0, chosen, torch.ones_like(chosen)).tolist()
         token_ids_per_expert = (order // self.top_k).split(tokens_per_expert)  # (T_e,) each
         gates_per_expert = gate_weights.flatten()[order].split(tokens_per_expert)  # (T_e,) each
         for expert, token_ids, gates in zip(
