@@ -6,7 +6,8 @@
 # OUT_DIR defaults to $OUT if set, else ./bench_gpu. Writes OUT_DIR/benchmark_cuda.{json,md} (all four
 # policies, the MoE layer micro-benchmark and torch.profiler op tables), the GPU's name and driver in
 # OUT_DIR/gpu.txt and the console log in OUT_DIR/log.txt. Extra flags are appended, so they override the ones
-# below (e.g. `--batch-size 8`). Needs the project installed (`pip install -e .`); nothing is downloaded
+# below (e.g. `--batch-size 8`). Needs the project installed (`pip install -e .`; on a machine that has only
+# torch, examples/gpu/run_on_device.sh installs carried wheels and calls this script); nothing is downloaded
 # (random weights, no ImageNet backbone, HF_HUB_OFFLINE=1). DEVICE=cpu runs the same command on the CPU.
 #
 # Batch 32 is the paper's training batch for the transformer models (Table 9). fp32, as LeRobot trains ACT by
