@@ -13,7 +13,7 @@ import gym_aloha  # noqa: F401
 import gymnasium as gym
 import numpy as np
 
-import lerobot_meat  # noqa: F401
+import lerobot_meat.aloha_fast  # noqa: F401  (registers the lerobot_meat/ gym ids)
 
 
 def steps_per_second(env: gym.Env, actions: np.ndarray, seed: int) -> tuple[float, list[np.ndarray]]:

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 from lerobot.envs.factory import make_env
 
-import lerobot_meat  # noqa: F401  (registers aloha_fast)
-from lerobot_meat.aloha_fast import AlohaFastEnv
+from lerobot_meat.aloha_fast import AlohaFastEnv  # importing it registers the lerobot_meat/ gym ids
 
 
 def test_top_camera_frames_equal_gym_alohas_for_the_same_seed_and_actions():

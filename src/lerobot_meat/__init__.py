@@ -24,6 +24,10 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module 'lerobot_meat' has no attribute {name!r}")
 
 
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_ENV_NAMES})
+
+
 __all__ = [
     "AlohaFastEnv",
     "FastAlohaEnv",

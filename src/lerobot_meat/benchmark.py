@@ -340,8 +340,8 @@ def profile_ops(
     """torch.profiler over `n_calls` calls of `fn`: the ops with the most self time, per call.
 
     Returns:
-        {"total_ms": self time of all ops per call, "ops": [{"op", "self_ms", "calls"}] most expensive first}.
-        On CUDA the times are device (kernel) times, on CPU host times.
+        {"total_ms": per call, "ops": [{"op", "self_ms", "calls"}] most expensive first}. On CPU the times
+        are host self times; on CUDA kernel times, each kernel counted once (`summarize_profile`).
     """
     activities = [ProfilerActivity.CPU]
     if device.type == "cuda":
