@@ -120,6 +120,29 @@ def test_padded_tokens_do_not_count():
     torch.testing.assert_close(masked.tokens_per_expert, torch.tensor([1.0, 0.0, 0.0, 1.0]))
 
 
+@pytest.mark.parametrize("masked", [False, True])
+def test_routing_statistics_need_no_host_sync(masked):
+    """Boolean indexing, bincount or .item() would make each MoE layer of a training step wait for the GPU.
+
+    Meta tensors have shapes but no data, so any such data-dependent op raises on them.
+    """
+    tokens, top_k = 6, 2
+    probs = torch.empty(tokens, N, device="meta")
+    mask = torch.empty(tokens, dtype=torch.bool, device="meta") if masked else None
+    decision = RoutingDecision(
+        "decoder",
+        0,
+        (tokens, 1),
+        torch.empty(tokens, D, device="meta"),
+        probs,
+        torch.empty(tokens, top_k, dtype=torch.long, device="meta"),
+        torch.empty(tokens, top_k, device="meta"),
+        mask,
+    )
+    assert decision.tokens_per_expert.shape == (N,)
+    assert decision.load_balancing_loss().shape == ()
+
+
 def test_trailing_pad_mask_marks_the_last_tokens_of_each_sequence():
     moe = make_moe(top_k=1)
     moe.trailing_pad_mask = torch.tensor([[False, True], [False, False]])  # (B=2, P=2), batch 0 pads last

@@ -52,10 +52,25 @@ class RoutingDecision:
         return self.router_probs.shape[-1]
 
     @cached_property
+    def real_token_weights(self) -> Tensor:
+        """(T,) router_probs.dtype: 1 for real tokens, 0 for padded ones.
+
+        Padding is weighted out rather than selected away: boolean indexing has a data-dependent shape and
+        would make the host wait for the device in every MoE layer of every training step.
+        """
+        if self.token_mask is None:
+            return torch.ones_like(self.router_probs[:, 0])
+        return self.token_mask.to(self.router_probs.dtype)
+
+    @cached_property
     def tokens_per_expert(self) -> Tensor:
         """(N,) float: how many real tokens have each expert among their top-K."""
-        indices = self.expert_indices if self.token_mask is None else self.expert_indices[self.token_mask]
-        return torch.bincount(indices.flatten(), minlength=self.n_experts).float()
+        top_k = self.expert_indices.shape[-1]
+        counts = torch.zeros(self.n_experts, dtype=self.router_probs.dtype, device=self.router_probs.device)
+        # expert_indices.flatten()[t * K + k] belongs to token t, hence repeat_interleave.
+        return counts.index_add_(
+            0, self.expert_indices.flatten(), self.real_token_weights.repeat_interleave(top_k)
+        )
 
     def load_balancing_loss(self) -> Tensor:
         """Switch-style load-balancing loss N * sum_n f_n * p_n over the real tokens (paper eq. 6-8).
@@ -63,10 +78,11 @@ class RoutingDecision:
         f_n is the fraction of tokens whose top-K contains expert n (so sum_n f_n = K) and p_n the mean router
         probability of expert n. A perfectly uniform router (p_n = 1/N, f_n = K/N) gives exactly K.
         """
-        probs = self.router_probs if self.token_mask is None else self.router_probs[self.token_mask]
-        n_tokens = max(probs.shape[0], 1)
+        real = self.real_token_weights
+        n_tokens = real.sum().clamp(min=1)
         fraction_routed = self.tokens_per_expert / n_tokens
-        mean_prob = probs.sum(0) / n_tokens
+        # An elementwise product, not `real @ probs`: autocast would run the matmul in half precision.
+        mean_prob = (self.router_probs * real[:, None]).sum(0) / n_tokens  # (N,)
         return self.n_experts * (fraction_routed * mean_prob).sum()
 
 
