@@ -296,3 +296,15 @@ def test_page_fault_medians_reach_the_right_figures(monkeypatch):
         assert (model["chunk_page_faults"], model["train_step_page_faults"]) == (3.0, 5.0)
     for case in results["layer"]["cases"]:
         assert (case["moe_page_faults"], case["dense_page_faults"]) == (7.0, 7.0)
+
+
+@pytest.mark.parametrize("warmup", [0, 2])
+def test_warm_up_runs_untimed_select_action_episodes(warmup):
+    settings = benchmark.quick_settings(models=("act",))
+    policy = benchmark.build_policy("act", settings)
+    bench = benchmark.PolicyBench("act", policy, benchmark.make_inputs(settings, 1, 1), settings)
+    calls = []
+    policy.select_action = lambda batch: calls.append(batch) or torch.zeros(1, settings.action_dim)
+    bench.warm_up(warmup, select_steps=3)
+    assert len(calls) == 3 * warmup
+    assert bench.times["select_mean"] == bench.times["select_max"] == []  # nothing timed

@@ -157,7 +157,8 @@ class BenchmarkSettings:
         chunk_size: ACT-family action chunk length.
         batch_size: batch of the training step (inference is always batch 1, as deployed).
         repetitions: timed repetitions per figure and model (interleaved across models).
-        warmup: untimed calls before timing (one more, instrumented for FLOPs / memory, always runs).
+        warmup: untimed chunk calls, training steps and `select_action` episodes of each model before timing
+            (one more chunk call and training step, instrumented for FLOPs / memory, always run).
         act_select_steps: consecutive `select_action` calls per repetition for the ACT family (each one
             queries the model and updates the temporal ensemble, so every step costs the same).
         diffusion_select_cycles: Diffusion queries once per n_action_steps calls; each repetition times this
@@ -715,8 +716,12 @@ class PolicyBench:
         # set_to_none frees the gradients, so each step allocates them anew (as lerobot-train does).
         self.optimizer.zero_grad(set_to_none=True)
 
-    def warm_up(self, n_plain: int) -> None:
-        """Untimed calls; the last chunk call counts FLOPs and both last calls measure peak memory."""
+    def warm_up(self, n_plain: int, select_steps: int) -> None:
+        """Untimed calls; the last chunk call counts FLOPs and both last calls measure peak memory.
+
+        `n_plain` untimed `select_action` episodes of `select_steps` steps follow, so that the first timed
+        episode's slowest step is not a first-call cost (the temporal ensemble's, Diffusion's queues).
+        """
         for _ in range(n_plain):
             self.prepare_chunk()
             self.chunk()
@@ -748,6 +753,8 @@ class PolicyBench:
             "train_transient_mb": _mb(train_memory.peak_bytes),
             "train_peak_mb": _mb(weights + optimizer_state + train_memory.peak_bytes),
         }
+        for _ in range(n_plain):
+            self.select_action_episode(select_steps)
 
     def result(self) -> dict[str, Any]:
         if isinstance(self.policy, MEATPolicy):
@@ -815,7 +822,7 @@ def benchmark_policies(settings: BenchmarkSettings) -> dict[str, Any]:
     )
     for bench in benches:
         progress.set_postfix_str(f"warm-up {bench.name}")
-        bench.warm_up(settings.warmup)
+        bench.warm_up(settings.warmup, select_steps[bench.name])
         progress.update()
     for rep in range(settings.repetitions):
         # Rotate the order every repetition so no model always runs right after the same other one.
