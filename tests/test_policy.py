@@ -225,3 +225,24 @@ def test_training_warns_when_a_layer_collapses_onto_one_expert(caplog):
         policy.forward(training_batch(seed=1))
     warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
     assert any("decoder.0" in message for message in warnings), warnings
+
+
+def test_runs_under_mixed_precision_like_lerobot_amp():
+    """--policy.use_amp=true: lerobot-eval runs inference under torch.autocast, lerobot-train too."""
+    torch.manual_seed(0)
+    policy = MEATPolicy(tiny_config(dropout=0.0))
+    policy.eval()
+    with torch.no_grad():
+        full_precision = policy.predict_action_chunk(observation())
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            mixed = policy.predict_action_chunk(observation())
+    # ACT's action head is a Linear, so the chunk comes out in bfloat16 as ACTPolicy's does.
+    torch.testing.assert_close(mixed.float(), full_precision, atol=0.05, rtol=0.05)  # max diff 0.013 here
+
+    policy.train()
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        loss, info = policy.forward(training_batch())
+    loss.backward()
+    assert torch.isfinite(loss) and info["router_aux_loss"] >= 2.0 - 1e-3  # K is the minimum
+    for moe in policy.moe_modules():
+        assert moe.router.weight.grad is not None and torch.isfinite(moe.router.weight.grad).all()
