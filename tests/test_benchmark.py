@@ -303,8 +303,12 @@ def test_warm_up_runs_untimed_select_action_episodes(warmup):
     settings = benchmark.quick_settings(models=("act",))
     policy = benchmark.build_policy("act", settings)
     bench = benchmark.PolicyBench("act", policy, benchmark.make_inputs(settings, 1, 1), settings)
-    calls = []
-    policy.select_action = lambda batch: calls.append(batch) or torch.zeros(1, settings.action_dim)
+    memory_measured_before_each_call = []
+
+    def select_action(batch):
+        memory_measured_before_each_call.append(bool(bench.memory))
+        return torch.zeros(1, settings.action_dim)
+
+    policy.select_action = select_action
     bench.warm_up(warmup, select_steps=3)
-    assert len(calls) == 3 * warmup
-    assert bench.times["select_mean"] == bench.times["select_max"] == []  # nothing timed
+    assert memory_measured_before_each_call == [True] * (3 * warmup)  # after the memory figures, not in them

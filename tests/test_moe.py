@@ -102,7 +102,7 @@ def test_load_balancing_loss_matches_hand_computation():
     assert decision_from(probs, 2).load_balancing_loss().item() == pytest.approx(expected)
 
 
-def test_uniform_router_gives_top_k_and_is_minimal():
+def test_uniform_router_gives_top_k_and_skewed_routers_more():
     uniform = torch.full((12, N), 1 / N)
     assert decision_from(uniform, 2).load_balancing_loss().item() == pytest.approx(2.0)
     torch.manual_seed(0)

@@ -236,13 +236,24 @@ def test_runs_under_mixed_precision_like_lerobot_amp():
         full_precision = policy.predict_action_chunk(observation())
         with torch.autocast("cpu", dtype=torch.bfloat16):
             mixed = policy.predict_action_chunk(observation())
-    # ACT's action head is a Linear, so the chunk comes out in bfloat16 as ACTPolicy's does.
+    # ACT's action head is a Linear, so under autocast the chunk comes out in bfloat16, as ACTPolicy's does.
+    assert mixed.dtype == torch.bfloat16
     torch.testing.assert_close(mixed.float(), full_precision, atol=0.05, rtol=0.05)  # max diff 0.013 here
 
     policy.train()
     with torch.autocast("cpu", dtype=torch.bfloat16):
-        loss, info = policy.forward(training_batch())
+        loss, _ = policy.forward(training_batch())
     loss.backward()
-    assert torch.isfinite(loss) and info["router_aux_loss"] >= 2.0 - 1e-3  # K is the minimum
-    for moe in policy.moe_modules():
+    assert torch.isfinite(loss)
+    for moe in policy.moe_modules():  # the VAE encoder's layers included
         assert moe.router.weight.grad is not None and torch.isfinite(moe.router.weight.grad).all()
+
+    # Without the VAE, whose latent sample draws other random numbers in bfloat16, the two losses compare.
+    torch.manual_seed(0)
+    policy = MEATPolicy(tiny_config(dropout=0.0, use_vae=False, moe_layers=["encoder", "decoder"]))
+    policy.train()
+    _, full_precision_info = policy.forward(training_batch())
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        _, mixed_info = policy.forward(training_batch())
+    for key in ("l1_loss", "router_aux_loss"):
+        assert mixed_info[key] == pytest.approx(full_precision_info[key], rel=0.02), key

@@ -717,10 +717,9 @@ class PolicyBench:
         self.optimizer.zero_grad(set_to_none=True)
 
     def warm_up(self, n_plain: int, select_steps: int) -> None:
-        """Untimed calls; the last chunk call counts FLOPs and both last calls measure peak memory.
-
-        `n_plain` untimed `select_action` episodes of `select_steps` steps follow, so that the first timed
-        episode's slowest step is not a first-call cost (the temporal ensemble's, Diffusion's queues).
+        """Untimed calls: `n_plain` chunk calls, then one that counts FLOPs and measures peak memory; at least
+        one training step, then one that measures peak memory; then `n_plain` `select_action` episodes of
+        `select_steps` steps, so that the first timed episode's slowest step is not a first-call cost.
         """
         for _ in range(n_plain):
             self.prepare_chunk()

@@ -66,17 +66,20 @@ class RoutingDecision:
     def tokens_per_expert(self) -> Tensor:
         """(N,) float: how many real tokens have each expert among their top-K."""
         top_k = self.expert_indices.shape[-1]
-        counts = torch.zeros(self.n_experts, dtype=self.router_probs.dtype, device=self.router_probs.device)
+        # float32 whatever the probabilities' dtype: its counts stay exact up to 2^24 tokens.
+        counts = torch.zeros(self.n_experts, dtype=torch.float32, device=self.router_probs.device)
         # expert_indices.flatten()[t * K + k] belongs to token t, hence repeat_interleave.
         return counts.index_add_(
-            0, self.expert_indices.flatten(), self.real_token_weights.repeat_interleave(top_k)
+            0, self.expert_indices.flatten(), self.real_token_weights.float().repeat_interleave(top_k)
         )
 
     def load_balancing_loss(self) -> Tensor:
         """Switch-style load-balancing loss N * sum_n f_n * p_n over the real tokens (paper eq. 6-8).
 
         f_n is the fraction of tokens whose top-K contains expert n (so sum_n f_n = K) and p_n the mean router
-        probability of expert n. A perfectly uniform router (p_n = 1/N, f_n = K/N) gives exactly K.
+        probability of expert n. A perfectly uniform router (p_n = 1/N, f_n = K/N) gives exactly K. K is not a
+        lower bound (f_n counts top-K picks, p_n averages probabilities), but routing that piles onto a few
+        experts with confident probabilities drives it well above K.
         """
         real = self.real_token_weights
         n_tokens = real.sum().clamp(min=1)
