@@ -256,4 +256,4 @@ def test_runs_under_mixed_precision_like_lerobot_amp():
     with torch.autocast("cpu", dtype=torch.bfloat16):
         _, mixed_info = policy.forward(training_batch())
     for key in ("l1_loss", "router_aux_loss"):
-        assert mixed_info[key] == pytest.approx(full_precision_info[key], rel=0.02), key
+        assert mixed_info[key] == pytest.approx(full_precision_info[key], rel=0.01), key  # 0.07% here
