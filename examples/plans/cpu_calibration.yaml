@@ -3,8 +3,7 @@
 # more steps lift ACT's Transfer success from the ~6% it reaches at 2000, and whether MEAT's difference to ACT
 # changes once the final stage is learned at all (and against the FLOP-matched dense ACT). ACT ran first
 # (seeds 0-1), MEAT and ACT seed 2 later, then the dense ACT, then MEAT with aux-free balancing. Seeds 3-4
-# were added later and run for MEAT, ACT, the dense ACT and MEAT aux-free seed 3 (with --only); a `run`
-# without --only would also train MEAT aux-free seed 4. Each run is started like this:
+# were added later and run one at a time for every model (with --only). Each run is started like this:
 #   .venv/bin/python -m lerobot_meat.experiment run examples/plans/cpu_calibration.yaml --only 'transfer_cube/act/seed_0'
 # The plan records its own dataset (the same seeds 0..49, so the same layouts; trajectories recorded before the
 # lockstep runner differ slightly, docs/scripted_data.md). To compare on exactly cpu_transfer_cube's
