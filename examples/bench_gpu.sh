@@ -3,12 +3,16 @@
 #
 #   examples/bench_gpu.sh [OUT_DIR] [extra lerobot-meat-bench flags...]
 #
-# OUT_DIR defaults to $OUT if set, else ./bench_gpu. Writes OUT_DIR/benchmark_cuda.{json,md} (all four
-# policies, the MoE layer micro-benchmark and torch.profiler op tables), the GPU's name and driver in
-# OUT_DIR/gpu.txt and the console log in OUT_DIR/log.txt. Extra flags are appended, so they override the ones
-# below (e.g. `--batch-size 8`). Needs the project installed (`pip install -e .`; on a machine that has only
-# torch, examples/gpu/run_on_device.sh installs carried wheels and calls this script); nothing is downloaded
-# (random weights, no ImageNet backbone, HF_HUB_OFFLINE=1). DEVICE=cpu runs the same command on the CPU.
+# OUT_DIR defaults to $OUT if set, else ./bench_gpu. Two calls of the same command, so that a run cut off by a
+# time limit still leaves the first one's files:
+#   1. the MoE layer micro-benchmark (seconds on a GPU) -> OUT_DIR/benchmark_cuda_layer.{json,md};
+#   2. all four policies -> OUT_DIR/benchmark_cuda_policies.{json,md}.
+# Both include torch.profiler op tables. The GPU's name and driver go to OUT_DIR/gpu.txt and the console log
+# to OUT_DIR/log.txt. Extra flags are appended to both calls, so they override the ones below (e.g.
+# `--batch-size 8`; not --layer / --no-layer). Needs the project installed (`pip install -e .`; on a machine
+# that has only torch, examples/gpu/run_on_device.sh installs carried wheels and calls this script); nothing is
+# downloaded (random weights, no ImageNet backbone, HF_HUB_OFFLINE=1). DEVICE=cpu runs the same commands on
+# the CPU (with --quick: a smoke test of this script).
 #
 # Batch 32 is the paper's training batch for the transformer models (Table 9). fp32, as LeRobot trains ACT by
 # default (use_amp=False), with PyTorch's default TF32 settings (recorded in the JSON).
@@ -25,16 +29,23 @@ if command -v nvidia-smi >/dev/null; then
     nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv >"$OUT_DIR/gpu.txt" 2>&1 || true
 fi
 
-"$PYTHON" -m lerobot_meat.benchmark \
-    --device "$DEVICE" \
-    --batch-size 32 \
-    --repetitions 20 \
-    --warmup 3 \
-    --act-select-steps 20 \
-    --layer-batches 1 8 32 \
-    --layer-repetitions 50 \
-    --profile \
-    --no-progress \
-    --output "$OUT_DIR/benchmark_$DEVICE.json" \
-    --markdown "$OUT_DIR/benchmark_$DEVICE.md" \
-    "$@" 2>&1 | tee "$OUT_DIR/log.txt"
+bench() {  # bench NAME FLAGS...: one lerobot-meat-bench call writing OUT_DIR/benchmark_$DEVICE_NAME.{json,md}
+    local name="$1"
+    shift
+    "$PYTHON" -m lerobot_meat.benchmark \
+        --device "$DEVICE" \
+        --batch-size 32 \
+        --layer-batches 1 8 32 \
+        --layer-repetitions 50 \
+        --profile \
+        --no-progress \
+        --output "$OUT_DIR/benchmark_${DEVICE}_$name.json" \
+        --markdown "$OUT_DIR/benchmark_${DEVICE}_$name.md" \
+        "$@" 2>&1 | tee -a "$OUT_DIR/log.txt"
+}
+
+: >"$OUT_DIR/log.txt"
+status=0  # a failed layer call does not stop the policy call; the script's exit status reports either
+bench layer --layer "$@" || status=$?
+bench policies --no-layer --repetitions 20 --warmup 3 --act-select-steps 20 "$@" || status=$?
+exit "$status"
