@@ -3,7 +3,9 @@
 # more steps lift ACT's Transfer success from the ~6% it reaches at 2000, and whether MEAT's difference to ACT
 # changes once the final stage is learned at all (and against the FLOP-matched dense ACT). ACT ran first
 # (seeds 0-1), MEAT and ACT seed 2 later, then the dense ACT, then MEAT with aux-free balancing. Seeds 3-4
-# were added later and run one at a time for every model (with --only). Each run is started like this:
+# were added later and run one at a time for every model (with --only). Seeds 5-6 were registered in the
+# seventh session, before running, for MEAT, ACT and the dense ACT only (docs/results.md says which finished;
+# MEAT aux-free seeds 5-6 are listed by the seed list but not part of that registration). Each run is started like this:
 #   .venv/bin/python -m lerobot_meat.experiment run examples/plans/cpu_calibration.yaml --only 'transfer_cube/act/seed_0'
 # The plan records its own dataset (the same seeds 0..49, so the same layouts; trajectories recorded before the
 # lockstep runner differ slightly, docs/scripted_data.md). To compare on exactly cpu_transfer_cube's
@@ -15,7 +17,7 @@ name: cpu_calibration
 description: ACT, MEAT, MEAT aux-free and dense ACT at 4000 steps on scripted Transfer Cube (cpu_transfer_cube's setting otherwise), calibration
 output_dir: outputs/experiments/cpu_calibration
 tasks: [transfer_cube]
-seeds: [0, 1, 2, 3, 4]
+seeds: [0, 1, 2, 3, 4, 5, 6]
 observation:
   cameras: []
   environment_state: true
