@@ -29,7 +29,7 @@ if command -v nvidia-smi >/dev/null; then
     nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv >"$OUT_DIR/gpu.txt" 2>&1 || true
 fi
 
-bench() {  # bench NAME FLAGS...: one lerobot-meat-bench call writing OUT_DIR/benchmark_$DEVICE_NAME.{json,md}
+bench() {  # bench NAME FLAGS...: one lerobot-meat-bench call, writing OUT_DIR/benchmark_<device>_NAME.{json,md}
     local name="$1"
     shift
     "$PYTHON" -m lerobot_meat.benchmark \
