@@ -66,7 +66,7 @@ class RoutingDecision:
     def tokens_per_expert(self) -> Tensor:
         """(N,) float: how many real tokens have each expert among their top-K."""
         top_k = self.expert_indices.shape[-1]
-        # float32 whatever the probabilities' dtype: its counts stay exact up to 2^24 tokens.
+        # float32 whatever the probabilities' dtype, so the counts stay exact up to 2^24 tokens.
         counts = torch.zeros(self.n_experts, dtype=torch.float32, device=self.router_probs.device)
         # expert_indices.flatten()[t * K + k] belongs to token t, hence repeat_interleave.
         return counts.index_add_(
