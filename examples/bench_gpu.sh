@@ -35,8 +35,6 @@ bench() {  # bench NAME FLAGS...: one lerobot-meat-bench call, writing OUT_DIR/b
     "$PYTHON" -m lerobot_meat.benchmark \
         --device "$DEVICE" \
         --batch-size 32 \
-        --layer-batches 1 8 32 \
-        --layer-repetitions 50 \
         --profile \
         --no-progress \
         --output "$OUT_DIR/benchmark_${DEVICE}_$name.json" \
@@ -46,6 +44,6 @@ bench() {  # bench NAME FLAGS...: one lerobot-meat-bench call, writing OUT_DIR/b
 
 : >"$OUT_DIR/log.txt"
 status=0  # a failed layer call does not stop the policy call; the script's exit status reports either
-bench layer --layer "$@" || status=$?
+bench layer --layer --layer-batches 1 8 32 --layer-repetitions 50 "$@" || status=$?
 bench policies --no-layer --repetitions 20 --warmup 3 --act-select-steps 20 "$@" || status=$?
 exit "$status"
