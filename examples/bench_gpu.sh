@@ -15,7 +15,8 @@
 # the CPU (with --quick: a smoke test of this script).
 #
 # Batch 32 is the paper's training batch for the transformer models (Table 9). fp32, as LeRobot trains ACT by
-# default (use_amp=False), with PyTorch's default TF32 settings (recorded in the JSON).
+# default (use_amp=False), with the TF32 matmuls and cudnn.benchmark that lerobot-train and lerobot-eval turn
+# on for CUDA (recorded in the JSON; add --no-lerobot-cuda-flags for PyTorch's defaults, full-fp32 matmuls).
 set -euo pipefail
 
 OUT_DIR="${1:-${OUT:-bench_gpu}}"

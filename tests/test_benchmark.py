@@ -312,3 +312,57 @@ def test_warm_up_runs_untimed_select_action_episodes(warmup):
     policy.select_action = select_action
     bench.warm_up(warmup, select_steps=3)
     assert memory_measured_before_each_call == [True] * (3 * warmup)  # after the memory figures, not in them
+
+
+def _cuda_backend_flags() -> tuple[bool, bool]:
+    return torch.backends.cudnn.benchmark, torch.backends.cuda.matmul.allow_tf32
+
+
+def test_cuda_runs_set_the_backend_flags_lerobot_train_and_eval_set():
+    """TF32 matmuls and cuDNN autotuning on CUDA, as LeRobot's scripts set them; restored afterwards."""
+    from importlib.util import find_spec
+    from pathlib import Path
+
+    for script in ("lerobot_train", "lerobot_eval"):
+        source = Path(find_spec(f"lerobot.scripts.{script}").origin).read_text()
+        assert "torch.backends.cudnn.benchmark = True" in source, script
+        assert "torch.backends.cuda.matmul.allow_tf32 = True" in source, script
+    before = _cuda_backend_flags()
+    assert before == (False, False)  # PyTorch's defaults
+    with benchmark.lerobot_cuda_backends(torch.device("cuda"), enabled=True):
+        assert _cuda_backend_flags() == (True, True)
+    assert _cuda_backend_flags() == before
+    with pytest.raises(RuntimeError), benchmark.lerobot_cuda_backends(torch.device("cuda:0"), enabled=True):
+        raise RuntimeError("a failed run still restores the flags")
+    assert _cuda_backend_flags() == before
+    for device, enabled in (("cuda", False), ("cpu", True)):
+        with benchmark.lerobot_cuda_backends(torch.device(device), enabled):
+            assert _cuda_backend_flags() == before
+
+
+def test_cli_can_keep_pytorchs_cuda_defaults():
+    parse = benchmark._parser().parse_args
+    assert benchmark.settings_from_args(parse(["--quick"])).lerobot_cuda_flags is True
+    assert (
+        benchmark.settings_from_args(parse(["--quick", "--no-lerobot-cuda-flags"])).lerobot_cuda_flags
+        is False
+    )
+
+
+def test_memory_baselines_exclude_what_meats_last_forward_left(monkeypatch):
+    """MEAT keeps each MoE layer's last RoutingDecision (layer inputs included) until its next forward, which
+    drops it first; a memory measurement must not count it in its baseline."""
+    settings = benchmark.quick_settings(models=("meat",))
+    policy = benchmark.build_policy("meat", settings)
+    bench = benchmark.PolicyBench("meat", policy, benchmark.make_inputs(settings, 1, 1), settings)
+    held_at_entry = []
+
+    class RecordingPeakMemory(benchmark.PeakMemory):
+        def __enter__(self):
+            held_at_entry.append(sum(moe.last_routing is not None for moe in policy.moe_modules()))
+            return super().__enter__()
+
+    monkeypatch.setattr(benchmark, "PeakMemory", RecordingPeakMemory)
+    bench.warm_up(1, select_steps=1)
+    assert held_at_entry == [0, 0]  # inference, then training
+    assert any(moe.last_routing is not None for moe in policy.moe_modules())  # the records do exist

@@ -180,6 +180,9 @@ class BenchmarkSettings:
             `profile_models`, and over the MoE / dense layers at batch-1 decoder tokens; op tables go in the
             output (where the time goes, e.g. why a ratio target is missed).
         profile_models: the models `profile` covers (Diffusion's 100-step chunk is slow to profile).
+        lerobot_cuda_flags: on CUDA, run with the backend flags lerobot-train and lerobot-eval set
+            (`torch.backends.cudnn.benchmark` and TF32 matmuls), so the figures are those of a real run;
+            False keeps PyTorch's defaults (full-fp32 matmuls, no cuDNN autotuning). No effect on the CPU.
     """
 
     device: str = "cpu"
@@ -209,6 +212,7 @@ class BenchmarkSettings:
     progress: bool = True
     profile: bool = False
     profile_models: tuple[str, ...] = ("meat", "dense_act")
+    lerobot_cuda_flags: bool = True
 
     def __post_init__(self) -> None:
         self._check_device()
@@ -716,6 +720,16 @@ class PolicyBench:
         # set_to_none frees the gradients, so each step allocates them anew (as lerobot-train does).
         self.optimizer.zero_grad(set_to_none=True)
 
+    def drop_routing_records(self) -> None:
+        """Free what MEAT's MoE layers keep of their last forward (`last_routing`, for routing statistics).
+
+        MEAT's forward drops it before it allocates anything, so it never adds to a peak; dropping it before a
+        memory measurement keeps it out of the baseline too (at batch 32, ~150 MB of layer inputs).
+        """
+        if isinstance(self.policy, MEATPolicy):
+            for moe in self.policy.moe_modules():
+                moe.last_routing = None
+
     def warm_up(self, n_plain: int, select_steps: int) -> None:
         """Untimed calls: `n_plain` chunk calls, then one that counts FLOPs and measures peak memory; at least
         one training step, then one that measures peak memory; then `n_plain` `select_action` episodes of
@@ -725,6 +739,7 @@ class PolicyBench:
             self.prepare_chunk()
             self.chunk()
         self.prepare_chunk()
+        self.drop_routing_records()
         with PeakMemory(self.device) as inference_memory, FlopCounterMode(display=False) as flops:
             actions = self.chunk()
         self.chunk_flops = flops.get_total_flops()
@@ -732,6 +747,7 @@ class PolicyBench:
         # At least one step first: AdamW creates its state on the first step, which is not a per-step cost.
         for _ in range(max(n_plain, 1)):
             self.train_step()
+        self.drop_routing_records()
         with PeakMemory(self.device) as train_memory:
             self.train_step()
         self.policy.eval()
@@ -1153,7 +1169,25 @@ def environment(settings: BenchmarkSettings) -> dict[str, Any]:
         info["cuda"] = torch.version.cuda
         info["tf32_matmul"] = torch.backends.cuda.matmul.allow_tf32
         info["cudnn_tf32"] = torch.backends.cudnn.allow_tf32
+        info["cudnn_benchmark"] = torch.backends.cudnn.benchmark
     return info
+
+
+@contextlib.contextmanager
+def lerobot_cuda_backends(device: torch.device, enabled: bool) -> Iterator[None]:
+    """On CUDA, the backend flags lerobot-train and lerobot-eval set before they run a policy (cuDNN
+    autotuning, TF32 matmuls), restored on exit. On the CPU, or when not `enabled`, nothing changes.
+    """
+    if device.type != "cuda" or not enabled:
+        yield
+        return
+    previous = (torch.backends.cudnn.benchmark, torch.backends.cuda.matmul.allow_tf32)
+    torch.backends.cudnn.benchmark = True
+    torch.backends.cuda.matmul.allow_tf32 = True
+    try:
+        yield
+    finally:
+        torch.backends.cudnn.benchmark, torch.backends.cuda.matmul.allow_tf32 = previous
 
 
 def run_benchmark(settings: BenchmarkSettings) -> dict[str, Any]:
@@ -1162,20 +1196,21 @@ def run_benchmark(settings: BenchmarkSettings) -> dict[str, Any]:
     if settings.threads is not None:
         torch.set_num_threads(settings.threads)
     try:
-        results: dict[str, Any] = {
-            "settings": dataclasses.asdict(settings),
-            "environment": environment(settings),
-        }
-        results["environment"]["load_average_start"] = list(os.getloadavg())
-        start = time.perf_counter()
-        if settings.run_policies:
-            results.update(benchmark_policies(settings))
-        if settings.run_layer:
-            results["layer"] = benchmark_moe_layer(settings)
-        results["targets"] = evaluate_targets(results)
-        results["wall_time_s"] = time.perf_counter() - start
-        results["environment"]["load_average_end"] = list(os.getloadavg())
-        results["environment"]["process_peak_rss_mb"] = _peak_rss_mb()
+        with lerobot_cuda_backends(torch.device(settings.device), settings.lerobot_cuda_flags):
+            results: dict[str, Any] = {
+                "settings": dataclasses.asdict(settings),
+                "environment": environment(settings),
+            }
+            results["environment"]["load_average_start"] = list(os.getloadavg())
+            start = time.perf_counter()
+            if settings.run_policies:
+                results.update(benchmark_policies(settings))
+            if settings.run_layer:
+                results["layer"] = benchmark_moe_layer(settings)
+            results["targets"] = evaluate_targets(results)
+            results["wall_time_s"] = time.perf_counter() - start
+            results["environment"]["load_average_end"] = list(os.getloadavg())
+            results["environment"]["process_peak_rss_mb"] = _peak_rss_mb()
     finally:
         torch.set_num_threads(previous_threads)  # a library call should not leave the process changed
     return results
@@ -1219,6 +1254,7 @@ def markdown_report(results: dict[str, Any]) -> str:
         f"{len(settings['cameras'])} camera(s) {height}x{width}, state {settings['state_dim']}, "
         f"chunk {settings['chunk_size']}; {settings['repetitions']} repetitions, median (min–max); "
         f"AdamW {settings['optimizer']}"
+        + (f"; TF32 matmuls {'on' if env['tf32_matmul'] else 'off'}" if "tf32_matmul" in env else "")
         + (" — QUICK MODE, tiny dims: not real figures" if settings["quick"] else "")
     )
     lines.append("")
@@ -1373,6 +1409,12 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--output", type=Path, default=None, help="write the JSON results here")
     parser.add_argument("--markdown", type=Path, default=None, help="write the Markdown tables here")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--no-lerobot-cuda-flags",
+        action="store_true",
+        help="on CUDA, keep PyTorch's defaults (fp32 matmuls, no cuDNN autotuning) instead of the TF32 "
+        "matmuls and cudnn.benchmark that lerobot-train / lerobot-eval set",
+    )
     return parser
 
 
@@ -1403,6 +1445,7 @@ def settings_from_args(args: argparse.Namespace) -> BenchmarkSettings:
     overrides["run_layer"] = not args.no_layer
     overrides["progress"] = not args.no_progress
     overrides["profile"] = args.profile
+    overrides["lerobot_cuda_flags"] = not args.no_lerobot_cuda_flags
     return quick_settings(**overrides) if args.quick else BenchmarkSettings(**overrides)
 
 
