@@ -1,5 +1,6 @@
 """The benchmark's --quick mode end to end on tiny dims, and its FLOP accounting. No timing is asserted."""
 
+import contextlib
 import json
 import math
 import mmap
@@ -318,7 +319,16 @@ def _cuda_backend_flags() -> tuple[bool, bool]:
     return torch.backends.cudnn.benchmark, torch.backends.cuda.matmul.allow_tf32
 
 
-def test_cuda_runs_set_the_backend_flags_lerobot_train_and_eval_set():
+@pytest.fixture
+def pytorch_cuda_defaults():
+    """The flags at PyTorch's defaults (both off) for the test, whatever ran before; restored after."""
+    saved = _cuda_backend_flags()
+    torch.backends.cudnn.benchmark = torch.backends.cuda.matmul.allow_tf32 = False
+    yield
+    torch.backends.cudnn.benchmark, torch.backends.cuda.matmul.allow_tf32 = saved
+
+
+def test_cuda_backends_are_the_flags_lerobot_train_and_eval_set(pytorch_cuda_defaults):
     """TF32 matmuls and cuDNN autotuning on CUDA, as LeRobot's scripts set them; restored afterwards."""
     from importlib.util import find_spec
     from pathlib import Path
@@ -328,7 +338,6 @@ def test_cuda_runs_set_the_backend_flags_lerobot_train_and_eval_set():
         assert "torch.backends.cudnn.benchmark = True" in source, script
         assert "torch.backends.cuda.matmul.allow_tf32 = True" in source, script
     before = _cuda_backend_flags()
-    assert before == (False, False)  # PyTorch's defaults
     with benchmark.lerobot_cuda_backends(torch.device("cuda"), enabled=True):
         assert _cuda_backend_flags() == (True, True)
     assert _cuda_backend_flags() == before
@@ -338,6 +347,31 @@ def test_cuda_runs_set_the_backend_flags_lerobot_train_and_eval_set():
     for device, enabled in (("cuda", False), ("cpu", True)):
         with benchmark.lerobot_cuda_backends(torch.device(device), enabled):
             assert _cuda_backend_flags() == before
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_run_benchmark_measures_inside_the_cuda_backends(monkeypatch, enabled):
+    """The whole run, environment record included, happens inside `lerobot_cuda_backends(device, setting)`."""
+    calls, inside = [], []
+    real_environment = benchmark.environment
+
+    @contextlib.contextmanager
+    def recording_backends(device, flags_enabled):
+        calls.append((device, flags_enabled))
+        inside.append(True)
+        yield
+        inside.append(False)
+
+    def recording_environment(settings):
+        assert inside == [True], "environment() ran outside the CUDA backend flags"
+        return real_environment(settings)
+
+    monkeypatch.setattr(benchmark, "lerobot_cuda_backends", recording_backends)
+    monkeypatch.setattr(benchmark, "environment", recording_environment)
+    monkeypatch.setattr(benchmark, "benchmark_moe_layer", lambda settings: {"cases": []})
+    settings = benchmark.quick_settings(run_policies=False, lerobot_cuda_flags=enabled)
+    benchmark.run_benchmark(settings)
+    assert calls == [(torch.device("cpu"), enabled)] and inside == [True, False]
 
 
 def test_cli_can_keep_pytorchs_cuda_defaults():

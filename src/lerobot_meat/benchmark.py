@@ -723,8 +723,9 @@ class PolicyBench:
     def drop_routing_records(self) -> None:
         """Free what MEAT's MoE layers keep of their last forward (`last_routing`, for routing statistics).
 
-        MEAT's forward drops it before it allocates anything, so it never adds to a peak; dropping it before a
-        memory measurement keeps it out of the baseline too (at batch 32, ~150 MB of layer inputs).
+        A training forward (`MEATPolicy.forward`) drops these records first; inference replaces them layer by
+        layer. Dropping them before a memory measurement keeps them out of its baseline (at batch 32, ~150 MB
+        of layer inputs).
         """
         if isinstance(self.policy, MEATPolicy):
             for moe in self.policy.moe_modules():
@@ -1254,7 +1255,12 @@ def markdown_report(results: dict[str, Any]) -> str:
         f"{len(settings['cameras'])} camera(s) {height}x{width}, state {settings['state_dim']}, "
         f"chunk {settings['chunk_size']}; {settings['repetitions']} repetitions, median (min–max); "
         f"AdamW {settings['optimizer']}"
-        + (f"; TF32 matmuls {'on' if env['tf32_matmul'] else 'off'}" if "tf32_matmul" in env else "")
+        + (
+            f"; TF32 matmuls {'on' if env['tf32_matmul'] else 'off'}, "
+            f"cudnn.benchmark {'on' if env['cudnn_benchmark'] else 'off'}"
+            if "tf32_matmul" in env
+            else ""
+        )
         + (" — QUICK MODE, tiny dims: not real figures" if settings["quick"] else "")
     )
     lines.append("")
