@@ -9,7 +9,7 @@ export MUJOCO_GL ?= egl
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	$(BIN)/python -m pip install --quiet -e ".[aloha,bench,dev]"
 	touch $@
 
 lint: $(VENV)/.installed

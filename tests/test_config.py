@@ -70,30 +70,13 @@ def test_lerobot_discovers_the_plugin_in_a_fresh_interpreter():
         register_third_party_plugins()
         cfg = make_policy_config("meat", pretrained_backbone_weights=None)
         print(type(cfg).__module__, type(cfg).__name__, get_policy_class("meat").__name__)
-        import gymnasium
         from lerobot.envs.configs import EnvConfig
         env_class = EnvConfig.get_choice_class("aloha_fast")
-        print(env_class.__name__, "lerobot_meat/AlohaInsertion-v0" in gymnasium.registry)
+        print(env_class.__module__, env_class.__name__)
         """
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.split() == [
-        "lerobot_meat.configuration_meat", "MEATConfig", "MEATPolicy", "AlohaFastEnv", "True"
+        "lerobot_meat.configuration_meat", "MEATConfig", "MEATPolicy",
+        "lerobot_meat.envs.configs", "AlohaFastEnv",
     ]  # fmt: skip
-
-
-def test_the_policy_and_benchmark_import_without_the_simulator():
-    """`import lerobot_meat` needs torch and LeRobot only (a GPU box without MuJoCo can benchmark it)."""
-    code = textwrap.dedent(
-        """
-        import sys
-        import lerobot_meat, lerobot_meat.benchmark
-        simulator = ("mujoco", "dm_control", "gym_aloha", "gymnasium")
-        print(sorted(name for name in simulator if name in sys.modules) or "none")
-        env_class = lerobot_meat.AlohaFastEnv  # imported on first use, and registered then
-        import gymnasium
-        print(env_class.__module__, "lerobot_meat/AlohaTransferCube-v0" in gymnasium.registry)
-        """
-    )
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert result.stdout.split() == ["none", "lerobot_meat.aloha_fast", "True"]

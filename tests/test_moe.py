@@ -60,7 +60,8 @@ def test_routing_decision_describes_the_forward_pass():
     decision = moe.last_routing
     assert (decision.stack, decision.layer_index, decision.sequence_shape) == ("encoder", 0, (4, 2))
     assert decision.router_probs.shape == (8, N) and decision.expert_indices.shape == (8, 2)
-    torch.testing.assert_close(decision.hidden_states, x.reshape(8, D))
+    # No copy of the (T, D) input is kept: a recorder's forward hook receives the input itself.
+    assert not any(v.shape == (8, D) for v in vars(decision).values() if isinstance(v, torch.Tensor))
     torch.testing.assert_close(decision.gate_weights.sum(-1), torch.ones(8))
     expected_probs = torch.softmax(x.reshape(8, D) @ moe.router.weight.T, dim=-1)
     torch.testing.assert_close(decision.router_probs, expected_probs)
@@ -85,7 +86,6 @@ def decision_from(probs: torch.Tensor, top_k: int, token_mask=None) -> RoutingDe
         "decoder",
         0,
         (probs.shape[0], 1),
-        torch.zeros(probs.shape[0], D),
         probs,
         indices,
         gates / gates.sum(-1, keepdim=True),
@@ -133,7 +133,6 @@ def test_routing_statistics_need_no_host_sync(masked):
         "decoder",
         0,
         (tokens, 1),
-        torch.empty(tokens, D, device="meta"),
         probs,
         torch.empty(tokens, top_k, dtype=torch.long, device="meta"),
         torch.empty(tokens, top_k, device="meta"),

@@ -1,11 +1,13 @@
 """MEAT: the Mixture-of-Experts Action Chunking Transformer as a LeRobot policy plugin.
 
-The policy needs only torch and LeRobot. The `aloha_fast` simulation env (MuJoCo, dm_control, gym-aloha) is
-imported on first use of its names, or by `import lerobot_meat.aloha_fast`, which also registers its gym
-ids and the `aloha_fast` LeRobot env type. LeRobot's plugin discovery imports `lerobot_policy_meat`, which
-does both.
+The policy core (`configuration_meat`, `modeling_meat`, `processor_meat`, `moe`, `routing_health`) needs only
+torch and LeRobot and imports nothing else of this package. The lab around it lives in subpackages: `envs`
+(env configs and simulators), `datasets` (scripted demonstrations), `evaluation` (stage-wise success),
+`routing` (routing statistics), `experiments` (plans and runs), `bench` (speed and cost). Its names below are
+imported on first use, so importing the policy loads no simulator.
 """
 
+from importlib import import_module
 from typing import Any
 
 from lerobot_meat.configuration_meat import MEATConfig
@@ -13,19 +15,24 @@ from lerobot_meat.modeling_meat import MEATPolicy, parameter_counts
 from lerobot_meat.moe import FeedForward, RoutingDecision, SparseMoE
 from lerobot_meat.processor_meat import make_meat_pre_post_processors
 
-_ENV_NAMES = ("AlohaFastEnv", "FastAlohaEnv", "register_gym_envs")
+# Lab names re-exported lazily: name -> the module that defines it.
+_LAZY_NAMES = {
+    "AlohaFastEnv": "lerobot_meat.envs.configs",
+    "FastAlohaEnv": "lerobot_meat.envs.aloha_fast",
+    "ObservationSpec": "lerobot_meat.observation",
+    "TASKS": "lerobot_meat.tasks",
+    "TaskSpec": "lerobot_meat.tasks",
+}
 
 
 def __getattr__(name: str) -> Any:
-    if name in _ENV_NAMES:
-        from lerobot_meat import aloha_fast  # noqa: PLC0415 - MuJoCo and dm_control only when asked for
-
-        return getattr(aloha_fast, name)
+    if name in _LAZY_NAMES:
+        return getattr(import_module(_LAZY_NAMES[name]), name)
     raise AttributeError(f"module 'lerobot_meat' has no attribute {name!r}")
 
 
 def __dir__() -> list[str]:
-    return sorted({*globals(), *_ENV_NAMES})
+    return sorted({*globals(), *_LAZY_NAMES})
 
 
 __all__ = [
@@ -34,8 +41,11 @@ __all__ = [
     "FeedForward",
     "MEATConfig",
     "MEATPolicy",
+    "ObservationSpec",
     "RoutingDecision",
     "SparseMoE",
+    "TASKS",
+    "TaskSpec",
     "make_meat_pre_post_processors",
     "parameter_counts",
 ]

@@ -20,9 +20,10 @@ A failing run is recorded and the plan goes on.
     lerobot-meat-experiment aggregate PLAN              # results.md / results.json from what exists
     lerobot-meat-experiment validate PLAN
 
-Aggregation (`aggregate_results`, a pure function) gives Table 1 (stage rates, mean ± std over seeds, via
-`stage_success.aggregate_runs`), Table 3 (routing figures of MEAT runs, mean ± std over seeds) and, for every
-comparison, the difference in final-stage success with a bootstrap 95% interval (`bootstrap_difference`).
+Aggregation (`aggregate_results`, a pure function) gives Table 1 (stage rates, mean ± std over seeds,
+via `evaluation.stage_success.aggregate_runs`), Table 3 (routing figures of MEAT runs, mean ± std over
+seeds) and, for every comparison, the difference in final-stage success with a bootstrap 95% interval
+(`bootstrap_difference`).
 """
 
 from __future__ import annotations
@@ -45,11 +46,13 @@ from typing import Any
 
 import numpy as np
 
-from lerobot_meat.stage_success import MAX_STAGE, TABLE_1_COLUMNS, aggregate_runs, max_rewards_from_eval_info
+from lerobot_meat.evaluation.stage_success import aggregate_runs, max_rewards_from_eval_info
+from lerobot_meat.tasks import ALOHA_CAMERAS, TASKS
 
 # Plan task name -> gym task id; the plan's task names are the scripted recorder's and Table 1's.
-TASK_IDS = {"transfer_cube": "AlohaTransferCube-v0", "insertion": "AlohaInsertion-v0"}
-CAMERA_NAMES = ("top", "angle", "front_close")
+TASK_IDS = {name: spec.gym_id for name, spec in TASKS.items()}
+CAMERA_NAMES = ALOHA_CAMERAS
+MAX_STAGE = 4
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9_.-]+$")
 BOOTSTRAP_SAMPLES = 10_000
 BOOTSTRAP_SEED = 0
@@ -859,7 +862,10 @@ def aggregate_results(
         for model, seeds in models.items():
             if seeds:
                 ordered = sorted(seeds)
-                table1[model] = {"seeds": ordered, **aggregate_runs([list(seeds[s]) for s in ordered], task)}
+                table1[model] = {
+                    "seeds": ordered,
+                    **aggregate_runs([list(seeds[s]) for s in ordered], task).to_dict(),
+                }
         table3 = {}
         for model, seeds in routing.get(task, {}).items():
             if not seeds:
@@ -903,7 +909,7 @@ def results_markdown(results: dict, title: str = "") -> str:
 
     lines = [f"# {title}\n" if title else ""]
     for task, data in results["tasks"].items():
-        columns = list(TABLE_1_COLUMNS[task])
+        columns = list(TASKS[task].table_columns)
         lines.append(f"## {task}\n\n### Table 1: stage-wise success (%)\n")
         lines.append("| model | " + " | ".join(columns) + " | seeds | episodes/seed |")
         lines.append("|---|" + "---|" * (len(columns) + 2))

@@ -8,15 +8,14 @@ aux-free bias update.
 
 from importlib.resources import files
 
-import numpy as np
 import torch
 from huggingface_hub import ModelCard, ModelCardData
 from lerobot.policies.act.modeling_act import ACT, ACTPolicy, get_activation_fn
 from torch import Tensor, nn
 
 from lerobot_meat.configuration_meat import MEATConfig
-from lerobot_meat.moe import FeedForward, RoutingDecision, SparseMoE
-from lerobot_meat.routing.health import CollapseMonitor, effective_experts_from_counts
+from lerobot_meat.moe import FeedForward, SparseMoE
+from lerobot_meat.routing_health import CollapseMonitor, routing_health
 
 # Stacks whose tokens end with the action chunk, so `action_is_pad` marks their trailing tokens.
 _STACKS_ENDING_WITH_ACTIONS = ("vae_encoder", "decoder")
@@ -167,20 +166,6 @@ class MEATPolicy(ACTPolicy):
         )
         card.validate()
         return card
-
-
-def routing_health(decisions: list[RoutingDecision]) -> tuple[dict[str, float], np.ndarray]:
-    """Cheap per-step routing figures over MoE layers for the training log, and (L,) effective experts."""
-    counts = torch.stack([decision.tokens_per_expert for decision in decisions]).cpu().numpy()  # (L, N)
-    effective = effective_experts_from_counts(counts)
-    n_experts = counts.shape[1]
-    entropy = np.log(effective) / np.log(n_experts) if n_experts > 1 else np.ones_like(effective)
-    figures = {
-        "routing_entropy_mean": float(np.nanmean(entropy)),
-        "routing_entropy_min": float(np.nanmin(entropy)),
-        "routing_effective_experts_min": float(np.nanmin(effective)),
-    }
-    return figures, effective
 
 
 def _is_main_process() -> bool:

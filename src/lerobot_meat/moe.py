@@ -31,7 +31,6 @@ class RoutingDecision:
         stack: "vae_encoder", "encoder" or "decoder".
         layer_index: Index of the transformer layer within its stack.
         sequence_shape: (S, B) of the layer's input.
-        hidden_states: (T, D) detached token representations entering the router, T = S * B.
         router_probs: (T, N) softmax router probabilities (part of the autograd graph when training).
         expert_indices: (T, K) selected experts per token, highest biased score first.
         gate_weights: (T, K) renormalized router probabilities of the selected experts.
@@ -41,7 +40,6 @@ class RoutingDecision:
     stack: str
     layer_index: int
     sequence_shape: tuple[int, int]
-    hidden_states: Tensor
     router_probs: Tensor
     expert_indices: Tensor
     gate_weights: Tensor
@@ -116,7 +114,8 @@ class SparseMoE(nn.Module):
     """Top-K routed experts (+ an optional always-on shared expert), (S, B, D) -> (S, B, D).
 
     After each forward, `last_routing` holds the `RoutingDecision`, so routing statistics can be collected
-    with `register_forward_hook` on this module without touching the modeling code.
+    with `register_forward_hook` on this module without touching the modeling code (the hook receives the
+    hidden states as its `inputs`; the decision keeps no copy of them).
     """
 
     def __init__(
@@ -195,7 +194,6 @@ class SparseMoE(nn.Module):
             stack=self.stack,
             layer_index=self.layer_index,
             sequence_shape=(seq_len, batch_size),
-            hidden_states=tokens.detach(),
             router_probs=router_probs,
             expert_indices=expert_indices,
             gate_weights=gate_weights,

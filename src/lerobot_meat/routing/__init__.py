@@ -5,7 +5,7 @@
 - `sources`: dataset replay and simulated rollouts through LeRobot's processors / env factory / rollout().
 - `report`: JSON, CSV, Markdown (Tables 3/6/7) and PNG figures (Figs. 6-10).
 - `cli`: the `lerobot-meat-routing` command.
-- `health`: the training-time collapse warning.
 
-Nothing is imported here: `modeling_meat` imports `metrics`, and the plugin must stay cheap to import.
+The training-time collapse monitor is part of the policy core (`lerobot_meat.routing_health`); this package
+is lab tooling that the core never imports.
 """

@@ -5,19 +5,24 @@
         --output-dir=outputs/routing
 
     lerobot-meat-routing --policy.path=... --compare=<aux-free checkpoint> \\
-        --source=env --env.type=aloha --env.task=AlohaTransferCube-v0 --episodes=10 --output-dir=...
+        --source=env --env.type=aloha_fast --env.task=AlohaTransferCube-v0 --episodes=10 --output-dir=...
+
+Flags follow the lab's one style: what LeRobot configures keeps LeRobot's dotted names (`--policy.path`,
+`--dataset.root`, and every `--env.<field>`, parsed by draccus into the env type's `EnvConfig` exactly as
+`lerobot-eval` parses them); the command's own options are dashed (`--output-dir`).
 
 A thin wrapper: loading is `sources.load_policy`, collection `sources.replay_dataset` / `sources.rollout_env`,
 analysis and files `report.write_report` / `report.write_comparison`.
 """
 
 import argparse
-import json
 import math
 import os
 import sys
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 LABELS = {"aux_loss": "MEAT", "aux_free": "Aux-free", "none": "No balancing"}
 
@@ -29,7 +34,6 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--policy.path",
-        "--policy-path",
         dest="policy_path",
         required=True,
         help="checkpoint dir (.../pretrained_model) or Hub repo id",
@@ -57,15 +61,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="comma-separated names of the phase labels 0, 1, ...",
     )
-    parser.add_argument(
-        "--env.type",
-        dest="env_type",
-        default="aloha",
-        help="a registered LeRobot env type, e.g. aloha or aloha_fast",
-    )
-    parser.add_argument("--env.task", dest="env_task", default="AlohaTransferCube-v0")
-    parser.add_argument("--env.episode_length", dest="env_episode_length", type=int, default=None)
-    # Any other `--env.<field>=<value>` (e.g. --env.observation_height=96) is passed to the EnvConfig.
+    # `--env.<field>=<value>` flags (default --env.type=aloha --env.task=AlohaTransferCube-v0) are not
+    # argparse options: `parse_env_config` hands them to draccus.
     parser.add_argument(
         "--episodes",
         type=int,
@@ -76,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--max-steps",
         type=int,
         default=None,
-        help="steps (frames) per episode at most; for env it sets the episode length",
+        help="steps (frames) per episode at most; for env it overrides --env.episode_length",
     )
     parser.add_argument("--batch-size", type=int, default=8, help="frames per forward pass in dataset replay")
     parser.add_argument("--output-dir", default="outputs/routing")
@@ -128,14 +125,11 @@ def _collect(loaded, args):
         )
     return sources.rollout_env(
         loaded,
-        env_type=args.env_type,
-        task=args.env_task,
+        args.env_config,
         n_episodes=args.episodes or 1,
-        max_steps=args.max_steps or args.env_episode_length,
         seed=args.seed,
         hidden_samples=args.hidden_samples,
         progress_bar=not args.no_progress,
-        env_kwargs=args.env_kwargs,
     )
 
 
@@ -159,25 +153,44 @@ def _summary_line(label: str, result: dict) -> str:
     )
 
 
-def _env_overrides(extra: Sequence[str], parser: argparse.ArgumentParser) -> dict:
-    """Further `--env.<field>=<value>` flags (any field of the EnvConfig type), values parsed as JSON
-    when they are JSON (numbers, true/false, lists) and kept as strings otherwise."""
-    overrides = {}
-    for item in extra:
-        name, sep, value = item.partition("=")
-        if not (name.startswith("--env.") and sep):
-            parser.error(f"unrecognized argument: {item}")
-        try:
-            overrides[name[len("--env.") :]] = json.loads(value)
-        except json.JSONDecodeError:
-            overrides[name[len("--env.") :]] = value
-    return overrides
+DEFAULT_ENV_FLAGS = ("--env.type=aloha", "--env.task=AlohaTransferCube-v0")
+
+
+def parse_env_config(env_flags: Sequence[str], max_steps: int | None = None) -> Any:
+    """The `EnvConfig` that `--env.<field>=<value>` flags describe, parsed by draccus as lerobot-eval does.
+
+    The env types that plugins register must be registered first (`register_third_party_plugins`).
+
+    Raises:
+        SystemExit: with one line naming the bad flag or field.
+    """
+    import draccus  # noqa: PLC0415
+    from lerobot.envs.configs import EnvConfig  # noqa: PLC0415
+
+    @dataclass
+    class _EnvFlags:
+        env: EnvConfig
+
+    given = {flag.partition("=")[0] for flag in env_flags}
+    flags = [flag for flag in DEFAULT_ENV_FLAGS if flag.partition("=")[0] not in given]
+    if "--env.type" in given and "--env.task" not in given:
+        flags = []  # another env type: its own default task
+    flags += list(env_flags)
+    if max_steps is not None:
+        flags.append(f"--env.episode_length={max_steps}")
+    try:
+        return draccus.parse(config_class=_EnvFlags, args=flags).env
+    except draccus.utils.ParsingError as error:
+        cause = error.__cause__ or error.__context__
+        raise SystemExit(f"lerobot-meat-routing: bad --env flags {flags}: {cause or error}") from None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
-    args.env_kwargs = _env_overrides(extra, parser)
+    unknown = [item for item in extra if not (item.startswith("--env.") and "=" in item)]
+    if unknown:
+        parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     os.environ.setdefault("MUJOCO_GL", "egl")  # gym-aloha renders on CPU only through EGL here
     if args.source is None:
         args.source = "dataset" if (args.dataset_root or args.dataset_repo_id) else "env"
@@ -188,12 +201,18 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     # As lerobot-eval does: plugins may register policy and env types (e.g. an `aloha_fast` env).
     register_third_party_plugins()
+    if args.source == "dataset" and extra:
+        parser.error(f"--env.* flags apply to --source=env only, got {' '.join(extra)}")
+    args.env_config = parse_env_config(extra, args.max_steps) if args.source == "env" else None
     output_dir = Path(args.output_dir)
     paths = [(args.policy_path, args.label)] + ([(args.compare, args.compare_label)] if args.compare else [])
     models: dict = {}
     source_info: dict = {}
     for path, requested in paths:
-        loaded = sources.load_policy(path, args.device)
+        try:
+            loaded = sources.load_policy(path, args.device)
+        except sources.PolicyPathError as error:
+            raise SystemExit(f"lerobot-meat-routing: --policy.path / --compare: {error}") from None
         label = _label(loaded, requested, list(models))
         recorder, source_info = _collect(loaded, args)
         records = recorder.records()

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-from torch import nn
+from torch import Tensor, nn
 
 from lerobot_meat.moe import RoutingDecision, SparseMoE
 
@@ -329,9 +329,9 @@ class RoutingRecorder:
         self.detach()
 
     def _make_hook(self, name: str):
-        def hook(module: SparseMoE, inputs, output) -> None:
+        def hook(module: SparseMoE, inputs: tuple[Tensor, ...], output) -> None:
             if module.last_routing is not None:
-                self._observe(name, module.last_routing)
+                self._observe(name, module.last_routing, inputs[0])
 
         return hook
 
@@ -353,8 +353,12 @@ class RoutingRecorder:
         return self._roles_cache[key]
 
     @torch.no_grad()
-    def _observe(self, name: str, decision: RoutingDecision) -> None:
-        """Fold one layer's RoutingDecision into the aggregates, the pending records and the reservoir."""
+    def _observe(self, name: str, decision: RoutingDecision, hidden_states: Tensor) -> None:
+        """Fold one layer's RoutingDecision into the aggregates, the pending records and the reservoir.
+
+        Args:
+            hidden_states: (S, B, D) the layer's input, the token representations its router saw.
+        """
         seq_len, batch_size = decision.sequence_shape
         n = self.n_experts
         # Check alignment before touching any state, so a misuse leaves the recorder as it was.
@@ -418,7 +422,7 @@ class RoutingRecorder:
         reservoir = self._reservoirs[name]
         if reservoir.capacity > 0:
             token_s, token_b = np.nonzero(real)  # row-major over (S, B): token t = s * B + b
-            hidden = decision.hidden_states.reshape(seq_len, batch_size, -1)
+            hidden = hidden_states.detach().reshape(seq_len, batch_size, -1)
 
             def take(chosen: np.ndarray) -> dict[str, np.ndarray]:
                 s, b = token_s[chosen], token_b[chosen]

@@ -17,15 +17,11 @@ from torch import Tensor, nn
 from tqdm.auto import tqdm
 
 from lerobot_meat.routing.recorder import RoutingRecorder, StepContext
+from lerobot_meat.tasks import find_task
 
 # Columns a dataset may use for a per-frame phase label, in order of preference. A reward-stage column is
 # the fallback (its stages are then the phases).
 PHASE_COLUMNS = ("phase_index", "phase", "phase_id", "task_phase", "reward_stage", "stage")
-# Names of gym-aloha's reward stages (the reward is the stage; see gym_aloha.tasks.sim).
-STAGE_NAMES = {
-    "transfer_cube": ["approach", "touch", "lift", "transfer", "success"],
-    "insertion": ["approach", "touch_both", "grasp_both", "peg_touches_socket", "inserted"],
-}
 INFO_STAGE_KEYS = ("reward_stage", "stage")
 
 
@@ -41,19 +37,44 @@ class LoadedPolicy:
     config: dict = field(default_factory=dict)
 
 
+class PolicyPathError(ValueError):
+    """A `--policy.path` that is not a MEAT checkpoint; the message is one line that says why."""
+
+
+def _looks_like_hub_id(path: str) -> bool:
+    return path.count("/") == 1 and not path.startswith((".", "/", "~")) and "\\" not in path
+
+
 def load_policy(path: str, device: str = "cpu") -> LoadedPolicy:
     """Load a checkpoint dir or Hub id the way lerobot-eval does (config, policy class, saved processors).
 
     Args:
         path: `.../checkpoints/<step>/pretrained_model` or a Hub repo id (offline: from the HF cache).
         device: torch device for the policy and the preprocessor's device step.
+
+    Raises:
+        PolicyPathError: `path` is a missing directory, a directory without a config, an unknown Hub id,
+            or a checkpoint of another policy type (only MEAT has routing to record).
     """
     from lerobot.configs.policies import PreTrainedConfig
     from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
     import lerobot_meat  # noqa: F401  (registers the "meat" policy type)
 
-    config = PreTrainedConfig.from_pretrained(path)
+    local = Path(path).expanduser()
+    if local.is_dir() and not (local / "config.json").is_file():
+        raise PolicyPathError(f"{path} has no config.json: expected a .../pretrained_model directory")
+    if not local.exists() and not _looks_like_hub_id(str(path)):
+        raise PolicyPathError(f"{path}: no such checkpoint directory")
+    try:
+        config = PreTrainedConfig.from_pretrained(path)
+    except Exception as error:  # the Hub client's many error types: one line for all of them
+        message = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        raise PolicyPathError(f"{path}: cannot load a policy config ({message})") from error
+    if config.type != "meat":
+        raise PolicyPathError(
+            f"{path} is a {config.type!r} checkpoint; routing statistics need a MEAT checkpoint"
+        )
     config.device = device
     policy = get_policy_class(config.type).from_pretrained(path, config=config)
     policy.to(device)
@@ -214,36 +235,18 @@ class _RecordingPolicy(nn.Module):
 
 
 def _stage_names(task: str | None) -> list[str] | None:
-    text = (task or "").lower()
-    if "insertion" in text:
-        return STAGE_NAMES["insertion"]
-    if "transfer" in text or "cube" in text:
-        return STAGE_NAMES["transfer_cube"]
-    return None
-
-
-def make_env_config(env_type: str, task: str | None = None, episode_length: int | None = None, **kwargs):
-    """An `EnvConfig` of a registered type (e.g. "aloha", or "aloha_fast" when a plugin registers it)."""
-    from lerobot.envs.configs import EnvConfig
-
-    env_cls = EnvConfig.get_choice_class(env_type)
-    if task is not None:
-        kwargs["task"] = task
-    if episode_length is not None:
-        kwargs["episode_length"] = episode_length
-    return env_cls(**kwargs)
+    """The reward-stage names of a registered task (by name or gym id); None for any other task."""
+    spec = find_task(task)
+    return list(spec.stage_names) if spec is not None else None
 
 
 def rollout_env(
     loaded: LoadedPolicy,
-    env_type: str = "aloha",
-    task: str | None = "AlohaTransferCube-v0",
+    env_cfg,
     n_episodes: int = 1,
-    max_steps: int | None = None,
     seed: int = 0,
     hidden_samples: int = 2000,
     progress_bar: bool = True,
-    env_kwargs: dict | None = None,
 ) -> tuple[RoutingRecorder, dict]:
     """Roll the policy out in simulation with lerobot-eval's `rollout()` and record its routing.
 
@@ -253,10 +256,8 @@ def rollout_env(
 
     Args:
         loaded: from `load_policy`.
-        env_type, task: a registered LeRobot env type and its task (gym id suffix).
+        env_cfg: a LeRobot `EnvConfig` (any registered type; `episode_length` bounds each rollout).
         n_episodes: rollouts, seeded seed, seed + 1, ...
-        max_steps: episode length (overrides the env config's `episode_length`).
-        env_kwargs: further EnvConfig fields.
 
     Returns:
         The recorder (hooks removed) and a dict describing the source (with per-episode max reward).
@@ -265,7 +266,6 @@ def rollout_env(
     from lerobot.envs.utils import close_envs
     from lerobot.scripts.lerobot_eval import rollout
 
-    env_cfg = make_env_config(env_type, task, max_steps, **(env_kwargs or {}))
     envs = make_env(env_cfg, n_envs=1)
     vec_env = next(iter(next(iter(envs.values())).values()))
     env_preprocessor, env_postprocessor = make_env_pre_post_processors(env_cfg, loaded.policy.config)
@@ -281,13 +281,13 @@ def rollout_env(
 
     vec_env.step = step_keeping_info
     recorder = RoutingRecorder(
-        loaded.policy, hidden_samples=hidden_samples, seed=seed, phase_names=_stage_names(task)
+        loaded.policy, hidden_samples=hidden_samples, seed=seed, phase_names=_stage_names(env_cfg.task)
     )
     wrapper = _RecordingPolicy(loaded.policy, recorder)
     lengths, max_rewards, successes = {}, [], []
     try:
         with recorder, torch.no_grad():
-            for episode in tqdm(range(n_episodes), desc=f"rollouts {env_type}", disable=not progress_bar):
+            for episode in tqdm(range(n_episodes), desc=f"rollouts {env_cfg.type}", disable=not progress_bar):
                 wrapper.episode = episode
                 infos.clear()
                 result = rollout(
@@ -315,8 +315,8 @@ def rollout_env(
     recorder.lengths = lengths
     info = {
         "source": "env",
-        "env_type": env_type,
-        "task": task,
+        "env_type": env_cfg.type,
+        "task": env_cfg.task,
         "episodes": n_episodes,
         "episode_length": int(getattr(env_cfg, "episode_length", 0) or 0),
         "seed": seed,

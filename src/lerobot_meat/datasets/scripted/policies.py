@@ -3,7 +3,7 @@
 The scripts move the midpoint between each arm's two fingers through waypoints. gym-aloha's mocap
 ("end-effector") model of the arms turns those targets into joint positions (it is the inverse kinematics),
 and gym-aloha's joint-space task executes them in lockstep; the (T, 14) joint-space actions are what
-`lerobot_meat.scripted_dataset` replays and records, the way ALOHA's scripted datasets were made. Each script
+`recorder` replays and records, the way ALOHA's scripted datasets were made. Each script
 closes its loop on one of the two simulations (`ScriptedPolicy.feedback`).
 
 Geometry used throughout (world frame, metres): the table top is z = 0, the right arm works at x > 0, the left
@@ -24,6 +24,8 @@ from gym_aloha.constants import ASSETS_DIR, DT, normalize_puppet_gripper_positio
 from gym_aloha.tasks.sim_end_effector import InsertionEndEffectorTask, TransferCubeEndEffectorTask
 from gym_aloha.utils import sample_box_pose, sample_insertion_pose
 from scipy.spatial.transform import Rotation
+
+from lerobot_meat.tasks import get_task
 
 ARMS = ("left", "right")
 FEEDBACK_SOURCES = ("end_effector", "joint")
@@ -137,8 +139,7 @@ class ScriptedPolicy(abc.ABC):
     """
 
     task: str
-    nominal_length: int
-    phases: tuple[tuple[str, int], ...]  # (name, last step of the phase), in order
+    phase_ends: tuple[int, ...]  # last step of each of the task's phases (`TaskSpec.phase_names`), in order
     # Which simulation the closed-loop hooks read: "end_effector" (the mocap model that serves as the inverse
     # kinematics, objects included) or "joint" (the joint-space env that executes and is recorded).
     feedback: Literal["end_effector", "joint"] = "end_effector"
@@ -152,6 +153,15 @@ class ScriptedPolicy(abc.ABC):
 
     def replan(self, step: int, env_state: np.ndarray) -> None:  # noqa: B027 - optional hook
         """Adjust the plans at `step` from the objects' current poses (closed-loop scripts)."""
+
+    @property
+    def nominal_length(self) -> int:
+        return get_task(self.task).demo_length
+
+    @property
+    def phases(self) -> tuple[tuple[str, int], ...]:
+        """(name, last step of the phase), in order."""
+        return tuple(zip(get_task(self.task).phase_names, self.phase_ends, strict=True))
 
     def phase(self, step: float) -> str:
         for name, last_step in self.phases:
@@ -174,8 +184,7 @@ class TransferCubeScript(ScriptedPolicy):
     """
 
     task = "transfer_cube"
-    nominal_length = 400
-    phases = (("approach", 130), ("grasp", 160), ("lift-transport", 250), ("handoff", 335), ("release", 400))
+    phase_ends = (130, 160, 250, 335, 400)
 
     cube_half_size = 0.02
     meet = np.array([0.0, 0.5, 0.25])
@@ -244,19 +253,12 @@ class InsertionScript(ScriptedPolicy):
     """
 
     task = "insertion"
-    nominal_length = 500
     # Millimetre insertion does not survive the small differences between the two simulations (measured:
     # 40/50 replayed successes when closing the loop on the mocap model, with 49/50 there, at an intermediate
     # tuning), so the loop is closed on the joint-space env itself.
     feedback = "joint"
     transport_end, align_end = 240, 300  # steps: the objects reach the meeting point; insertion may start
-    phases = (
-        ("approach", 130),
-        ("grasp", 160),
-        ("transport", transport_end),
-        ("align", align_end),
-        ("insert", 500),
-    )
+    phase_ends = (130, 160, transport_end, align_end, 500)
 
     socket_meet = np.array([-0.1, 0.5, 0.12])
     peg_half_length = socket_half_length = 0.06
@@ -438,7 +440,7 @@ def run_scripted_episode(task: str, seed: int, episode_length: int | None = None
         raise ValueError(f"task must be one of {sorted(SCRIPTS)}, got {task!r}")
     if SCRIPTS[task].feedback not in FEEDBACK_SOURCES:
         raise ValueError(f"{SCRIPTS[task].__name__}.feedback must be one of {FEEDBACK_SOURCES}")
-    from lerobot_meat.aloha_fast import FastAlohaEnv  # noqa: PLC0415 - aloha_fast imports LeRobot; keep it lazy
+    from lerobot_meat.envs.aloha_fast import FastAlohaEnv  # noqa: PLC0415 - it imports LeRobot; keep it lazy
 
     script = SCRIPTS[task]()
     episode_length = episode_length or script.nominal_length

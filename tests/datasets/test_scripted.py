@@ -6,10 +6,13 @@ import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-import lerobot_meat.scripted_dataset as scripted_dataset
-from lerobot_meat.aloha_fast import FastAlohaEnv
-from lerobot_meat.scripted_dataset import RecordingConfig, record_scripted_dataset
-from lerobot_meat.scripted_policies import TransferCubeScript, run_scripted_episode
+import lerobot_meat.datasets.scripted.recorder as recorder
+from lerobot_meat.datasets.scripted import cli
+from lerobot_meat.datasets.scripted.policies import TransferCubeScript, run_scripted_episode
+from lerobot_meat.datasets.scripted.recorder import RecordingConfig, record_scripted_dataset
+from lerobot_meat.envs.aloha_fast import FastAlohaEnv
+from lerobot_meat.observation import ObservationSpec
+from lerobot_meat.tasks import TASKS
 
 
 def replay_rewards(task: str, episode) -> np.ndarray:
@@ -23,7 +26,7 @@ def replay_rewards(task: str, episode) -> np.ndarray:
 @pytest.mark.parametrize("seed", [0, 7, 23])
 def test_scripts_succeed_and_their_joint_trajectories_replay(task, seed):
     episode = run_scripted_episode(task, seed)
-    assert episode.joint_actions.shape == ({"transfer_cube": 400, "insertion": 500}[task], 14)
+    assert episode.joint_actions.shape == (TASKS[task].demo_length, 14)
     assert episode.success, f"{task} seed {seed}: scripted rollout reached only stage {episode.rewards.max()}"
     np.testing.assert_array_equal(
         replay_rewards(task, episode), episode.rewards
@@ -48,7 +51,9 @@ def test_episode_length_is_configurable():
 def test_recorded_state_only_dataset_loads_with_phase_labels(tmp_path):
     root = tmp_path / "tc"
     summary = record_scripted_dataset(
-        RecordingConfig("transfer_cube", root, num_episodes=2, cameras=[], environment_state=True)
+        RecordingConfig(
+            "transfer_cube", root, num_episodes=2, observation=ObservationSpec([], environment_state=True)
+        )
     )
     assert (summary["n_episodes"], summary["n_success"], summary["n_saved"]) == (2, 2, 2)
     assert json.loads((root / "scripted_summary.json").read_text())["n_success"] == 2
@@ -63,13 +68,13 @@ def test_recorded_state_only_dataset_loads_with_phase_labels(tmp_path):
     stage = np.asarray(frames["reward_stage"]).ravel()[:400]
     assert np.all(np.diff(phase) >= 0) and set(phase) == set(range(5))
     assert np.all(np.diff(stage) >= 0) and stage[-1] == 4
-    assert dataset[0]["task"] == scripted_dataset.TASK_STRINGS["transfer_cube"]
+    assert dataset[0]["task"] == TASKS["transfer_cube"].instruction
 
 
 def test_recording_cameras_at_a_chosen_size(tmp_path):
     root = tmp_path / "cams"
-    cfg = RecordingConfig("transfer_cube", root, num_episodes=1, cameras=["top", "angle"], image_height=24,
-                          image_width=32, episode_length=40, shadows=False)  # fmt: skip
+    observation = ObservationSpec(["top", "angle"], image_height=24, image_width=32, shadows=False)
+    cfg = RecordingConfig("transfer_cube", root, num_episodes=1, observation=observation, episode_length=40)
     record_scripted_dataset(cfg)
     item = LeRobotDataset("local/cams", root=root)[10]
     assert item["observation.images.top"].shape == (3, 24, 32)
@@ -83,21 +88,19 @@ def test_existing_root_is_refused_unless_overwrite(tmp_path):
     with pytest.raises(FileExistsError, match="--overwrite"):
         RecordingConfig("transfer_cube", root)
     with pytest.raises(SystemExit):
-        scripted_dataset.parse_args(["--task", "transfer_cube", "--root", str(root)])
+        cli.parse_args(["--task", "transfer_cube", "--root", str(root)])
     RecordingConfig("transfer_cube", root, overwrite=True)  # allowed
 
 
 def test_bad_arguments_name_the_flag(tmp_path, capsys):
     with pytest.raises(SystemExit):
-        scripted_dataset.parse_args(
-            ["--task", "transfer_cube", "--root", str(tmp_path / "x"), "--cameras", "wrist"]
-        )
+        cli.parse_args(["--task", "transfer_cube", "--root", str(tmp_path / "x"), "--cameras", "wrist"])
     assert "--cameras" in capsys.readouterr().err
 
 
 def test_an_interrupted_recording_leaves_no_dataset(tmp_path, monkeypatch):
     root = tmp_path / "tc"
-    real = scripted_dataset.run_scripted_episode
+    real = recorder.run_scripted_episode
     calls = {"n": 0}
 
     def crash_on_second(*args, **kwargs):
@@ -106,9 +109,12 @@ def test_an_interrupted_recording_leaves_no_dataset(tmp_path, monkeypatch):
             raise KeyboardInterrupt("simulated Ctrl-C")
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(scripted_dataset, "run_scripted_episode", crash_on_second)
+    monkeypatch.setattr(recorder, "run_scripted_episode", crash_on_second)
+    state_only = ObservationSpec([], environment_state=True)
     with pytest.raises(KeyboardInterrupt):
-        record_scripted_dataset(RecordingConfig("transfer_cube", root, num_episodes=3, cameras=[]))
+        record_scripted_dataset(
+            RecordingConfig("transfer_cube", root, num_episodes=3, observation=state_only)
+        )
     assert not root.exists() and not root.with_name("tc.partial").exists()
     with pytest.raises(Exception):  # noqa: B017 - nothing there to load
         LeRobotDataset("local/tc", root=root)

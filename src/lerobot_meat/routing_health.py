@@ -1,16 +1,19 @@
-"""Training-time routing health: warn when a MoE layer's expert usage collapses onto one expert.
+"""Training-time routing health: the cheap per-step routing figures and the collapse warning.
 
+`routing_health` turns the MoE layers' last routing decisions into the figures `MEATPolicy.forward` logs.
 `CollapseMonitor.update` takes the effective number of experts of every MoE layer at one training step
 (eq. 14, 1 = everything on one expert, N = uniform) and logs a warning when a layer stays below `threshold`
 for `patience` consecutive steps. It keeps one integer counter per layer and does a few numpy comparisons per
-call, so its cost per step is a few microseconds (measured in docs/routing.md), negligible next to a training
-step.
+call (its cost per step is measured in docs/routing.md). Part of the policy core: it imports no lab module.
 """
 
 import logging
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+import torch
+
+from lerobot_meat.moe import RoutingDecision
 
 logger = logging.getLogger(__name__)
 
@@ -95,3 +98,17 @@ class CollapseMonitor:
                 self.step,
             )
         return names
+
+
+def routing_health(decisions: list[RoutingDecision]) -> tuple[dict[str, float], np.ndarray]:
+    """Cheap per-step routing figures over MoE layers for the training log, and (L,) effective experts."""
+    counts = torch.stack([decision.tokens_per_expert for decision in decisions]).cpu().numpy()  # (L, N)
+    effective = effective_experts_from_counts(counts)
+    n_experts = counts.shape[1]
+    entropy = np.log(effective) / np.log(n_experts) if n_experts > 1 else np.ones_like(effective)
+    figures = {
+        "routing_entropy_mean": float(np.nanmean(entropy)),
+        "routing_entropy_min": float(np.nanmin(entropy)),
+        "routing_effective_experts_min": float(np.nanmin(effective)),
+    }
+    return figures, effective

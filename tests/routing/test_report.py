@@ -159,7 +159,6 @@ def test_reservoir_keeps_a_uniform_sample():
 
 # --- sources -------------------------------------------------------------------------------------------
 def test_phase_sources_dataset_column_env_info_and_reward():
-    from lerobot_meat.routing.cli import _env_overrides, build_parser
     from lerobot_meat.routing.sources import _stages, find_phase_column, phase_names_of
 
     features = {"observation.state": {}, "reward_stage": {"names": None}, "phase_index": {"names": PHASES}}
@@ -174,10 +173,52 @@ def test_phase_sources_dataset_column_env_info_and_reward():
     # the reward itself (gym-aloha's reward is the stage).
     infos = [{"reward_stage": np.array([1])}, {}, {"reward_stage": np.array([3]), "_reward_stage": [True]}]
     np.testing.assert_array_equal(_stages(np.array([0.0, 2.0, 0.0, 4.0]), infos), [1, 2, 3, 4])
-    overrides = _env_overrides(
-        ["--env.observation_height=96", "--env.shadows=false", "--env.x=top"], build_parser()
+
+
+def test_env_flags_parse_into_the_env_types_config_as_lerobot_eval_parses_them():
+    from lerobot_meat.routing.cli import parse_env_config
+
+    default = parse_env_config([])
+    assert (default.type, default.task) == ("aloha", "AlohaTransferCube-v0")
+    cfg = parse_env_config(
+        [
+            "--env.type=aloha_fast",
+            "--env.cameras=[top,angle]",
+            "--env.shadows=false",
+            "--env.episode_length=9",
+        ],
+        max_steps=5,
     )
-    assert overrides == {"observation_height": 96, "shadows": False, "x": "top"}
+    assert (cfg.type, cfg.task, cfg.cameras, cfg.shadows, cfg.episode_length) == (
+        "aloha_fast", "AlohaTransferCube-v0", ["top", "angle"], False, 5
+    )  # fmt: skip
+    with pytest.raises(SystemExit, match="env.cameras"):  # the env config's own message, on one line
+        parse_env_config(["--env.type=aloha_fast", "--env.cameras=[wrist]"])
+
+
+@pytest.mark.parametrize("kind", ["missing", "no_config", "not_meat", "bad_hub_id"])
+def test_a_bad_policy_path_is_one_clear_line(kind, tmp_path, capsys):
+    from lerobot_meat.routing.cli import main
+
+    if kind == "missing":
+        path, expected = tmp_path / "nope" / "pretrained_model", "no such checkpoint directory"
+    elif kind == "no_config":
+        path, expected = tmp_path, "has no config.json"
+    elif kind == "not_meat":
+        path, expected = tmp_path / "act", "'act' checkpoint; routing statistics need a MEAT checkpoint"
+        from lerobot.configs.types import FeatureType, PolicyFeature
+        from lerobot.policies.act.configuration_act import ACTConfig
+
+        ACTConfig(
+            input_features={"observation.state": PolicyFeature(FeatureType.STATE, (4,))},
+            output_features={"action": PolicyFeature(FeatureType.ACTION, (4,))},
+        ).save_pretrained(path)
+    else:
+        path, expected = "nobody/no-such-model", "cannot load a policy config"
+    with pytest.raises(SystemExit) as raised:
+        main([f"--policy.path={path}", "--source=env", f"--output-dir={tmp_path / 'out'}"])
+    message = str(raised.value)
+    assert expected in message and "\n" not in message, message
 
 
 # --- report --------------------------------------------------------------------------------------------
@@ -377,7 +418,7 @@ def test_cli_short_sim_rollout(checkpoints, tmp_path):
     out = tmp_path / "report"
     stdout = run_cli(
         [
-            f"--policy-path={meat}",
+            f"--policy.path={meat}",
             "--source=env",
             "--env.type=aloha",
             "--env.task=AlohaTransferCube-v0",

@@ -10,9 +10,7 @@ Observations use gym-aloha's `pixels_agent_pos` layout (`pixels/<camera>`, `agen
 """
 
 import collections
-from dataclasses import dataclass, field
 
-import gymnasium as gym
 import numpy as np
 from dm_control import mujoco
 from dm_control.rl import control
@@ -20,15 +18,9 @@ from gym_aloha.constants import ASSETS_DIR, DT
 from gym_aloha.env import AlohaEnv
 from gym_aloha.tasks.sim import InsertionTask, TransferCubeTask
 from gymnasium import spaces
-from lerobot.configs.types import FeatureType, PolicyFeature
-from lerobot.envs.configs import EnvConfig
-from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
-# Our camera names -> MuJoCo camera ids in gym-aloha's scene.
-CAMERAS = {"top": "top", "angle": "angle", "front_close": "front_close"}
-# gym ids -> (gym-aloha task name, environment_state size)
-TASKS = {"AlohaTransferCube-v0": ("transfer_cube", 7), "AlohaInsertion-v0": ("insertion", 14)}
-GYM_NAMESPACE = "lerobot_meat"
+from lerobot_meat.envs.configs import register_gym_envs
+from lerobot_meat.tasks import get_task
 
 
 class _SelectiveRendering:
@@ -47,9 +39,7 @@ class _SelectiveRendering:
         # Shadows (a 4096^2 shadow map) are most of the software-rendering cost on CPU.
         flags = None if self.shadows else {"shadow": False}
         observation["images"] = {
-            camera: physics.render(
-                self.height, self.width, camera_id=CAMERAS[camera], render_flag_overrides=flags
-            )
+            camera: physics.render(self.height, self.width, camera_id=camera, render_flag_overrides=flags)
             for camera in self.cameras
         }
         return observation
@@ -100,15 +90,16 @@ class FastAlohaEnv(AlohaEnv):
             "agent_pos": self.observation_space["agent_pos"],
         }
         if environment_state:
-            size = _TASK_CLASSES[task][0].get_env_state(self._env.physics).shape[0]
+            size = get_task(task).env_state_size
             observation_spaces["environment_state"] = spaces.Box(-1000.0, 1000.0, (size,), dtype=np.float64)
         if not self.cameras:
             del observation_spaces["pixels"]
         self.observation_space = spaces.Dict(observation_spaces)
 
     def _make_env_task(self, task_name):
+        get_task(task_name)  # a clear error for an unregistered task
         if task_name not in _TASK_CLASSES:
-            raise ValueError(f"task must be one of {sorted(_TASK_CLASSES)}, got {task_name!r}")
+            raise ValueError(f"the aloha_fast env simulates {sorted(_TASK_CLASSES)}, not {task_name!r}")
         task_cls, xml = _TASK_CLASSES[task_name]
         task = task_cls()
         task.cameras, task.height, task.width = self.cameras, self.observation_height, self.observation_width
@@ -158,93 +149,5 @@ class FastAlohaEnv(AlohaEnv):
         )
 
 
-def register_gym_envs() -> None:
-    for gym_id, (task, _) in TASKS.items():
-        full_id = f"{GYM_NAMESPACE}/{gym_id}"
-        if full_id not in gym.registry:
-            gym.register(full_id, entry_point=FastAlohaEnv, kwargs={"task": task}, nondeterministic=True)
-
-
-@EnvConfig.register_subclass("aloha_fast")
-@dataclass
-class AlohaFastEnv(EnvConfig):
-    """LeRobot env config for `FastAlohaEnv`.
-
-    Args:
-        task: "AlohaTransferCube-v0" or "AlohaInsertion-v0".
-        cameras: Cameras to render, any of "top", "angle", "front_close" (empty: state only, then set
-            `environment_state=True` for a policy that needs object poses).
-        observation_height / observation_width: Rendered image size (default 480x640, like gym-aloha).
-        environment_state: Also observe the object poses as `observation.environment_state`.
-        shadows: Render shadows as gym-aloha does (frames then equal gym-aloha's); False is ~2-3x faster on
-            CPU.
-        visualization_height / visualization_width: Size of the eval video frames (top camera).
-    """
-
-    task: str | None = "AlohaTransferCube-v0"
-    fps: int = 50
-    episode_length: int = 400
-    cameras: list[str] = field(default_factory=lambda: ["top"])
-    observation_height: int = 480
-    observation_width: int = 640
-    environment_state: bool = False
-    shadows: bool = True
-    visualization_height: int = 480
-    visualization_width: int = 640
-    render_mode: str = "rgb_array"
-    features: dict[str, PolicyFeature] = field(default_factory=dict)
-    features_map: dict[str, str] = field(default_factory=dict)
-
-    def __post_init__(self):
-        if self.task not in TASKS:
-            raise ValueError(f"`env.task` must be one of {list(TASKS)}, got {self.task!r}")
-        unknown = [camera for camera in self.cameras if camera not in CAMERAS]
-        if unknown:
-            raise ValueError(f"`env.cameras` entries must be in {list(CAMERAS)}, unknown: {unknown}")
-        if not self.cameras and not self.environment_state:
-            raise ValueError(
-                "`env.cameras` is empty and `env.environment_state` is False: nothing to observe"
-            )
-        if self.observation_height < 1 or self.observation_width < 1 or self.episode_length < 1:
-            raise ValueError(
-                "`env.observation_height`, `env.observation_width` and `env.episode_length` must be >= 1"
-            )
-        self.features = {
-            ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(14,)),
-            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(14,)),
-        }
-        self.features_map = {ACTION: ACTION, "agent_pos": OBS_STATE}
-        for camera in self.cameras:
-            shape = (self.observation_height, self.observation_width, 3)
-            self.features[f"pixels/{camera}"] = PolicyFeature(type=FeatureType.VISUAL, shape=shape)
-            self.features_map[f"pixels/{camera}"] = f"{OBS_IMAGES}.{camera}"
-        if self.environment_state:
-            size = TASKS[self.task][1]
-            self.features["environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=(size,))
-            self.features_map["environment_state"] = OBS_ENV_STATE
-
-    @property
-    def package_name(self) -> str:
-        # LeRobot's make_env imports this when the gym id is not registered yet; importing it registers them.
-        return __name__
-
-    @property
-    def gym_id(self) -> str:
-        return f"{GYM_NAMESPACE}/{self.task}"
-
-    @property
-    def gym_kwargs(self) -> dict:
-        return {
-            "cameras": tuple(self.cameras),
-            "observation_height": self.observation_height,
-            "observation_width": self.observation_width,
-            "environment_state": self.environment_state,
-            "shadows": self.shadows,
-            "visualization_height": self.visualization_height,
-            "visualization_width": self.visualization_width,
-            "render_mode": self.render_mode,
-            "max_episode_steps": self.episode_length,
-        }
-
-
+# `gym.make("lerobot_meat/...")` after importing this module works as it did before the configs moved out.
 register_gym_envs()

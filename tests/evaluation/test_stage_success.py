@@ -4,7 +4,8 @@ import json
 
 import pytest
 
-from lerobot_meat.stage_success import aggregate_runs, main, max_rewards_from_eval_info, stage_rates
+from lerobot_meat.evaluation.cli import main
+from lerobot_meat.evaluation.stage_success import aggregate_runs, max_rewards_from_eval_info, stage_rates
 
 
 def write_eval_info(path, max_rewards):
@@ -14,23 +15,25 @@ def write_eval_info(path, max_rewards):
 
 
 def test_stage_rates_count_episodes_reaching_each_stage():
-    assert stage_rates([0, 1, 2, 4, 4]) == {1: 0.8, 2: 0.6, 3: 0.4, 4: 0.4}
+    assert stage_rates([0, 1, 2, 4, 4], max_stage=4) == {1: 0.8, 2: 0.6, 3: 0.4, 4: 0.4}
     with pytest.raises(ValueError):
-        stage_rates([])
+        stage_rates([], max_stage=4)
 
 
 def test_runs_aggregate_as_mean_and_sample_std(tmp_path):
     runs = [max_rewards_from_eval_info(write_eval_info(tmp_path / f"{i}.json", r))
             for i, r in enumerate([[4, 4, 2, 0], [4, 1, 1, 0]])]  # fmt: skip
     table = aggregate_runs(runs, "transfer_cube")
-    touch, lift, transfer = (table["columns"][k] for k in ("Touch", "Lift", "Transfer"))
-    assert touch["per_run"] == [75.0, 75.0] and touch["std"] == 0.0
-    assert lift["per_run"] == [75.0, 25.0] and lift["mean"] == 50.0
-    assert lift["std"] == pytest.approx(35.355, abs=1e-3)  # sample std of 75, 25
-    assert transfer["mean"] == 37.5
+    touch, lift, transfer = (table.columns[k] for k in ("Touch", "Lift", "Transfer"))
+    assert touch.per_run == [75.0, 75.0] and touch.std == 0.0
+    assert lift.per_run == [75.0, 25.0] and lift.mean == 50.0
+    assert lift.std == pytest.approx(35.355, abs=1e-3)  # sample std of 75, 25
+    assert transfer.mean == 37.5
     insertion = aggregate_runs(runs, "insertion")
-    assert list(insertion["columns"]) == ["Grasp", "Contact", "Insert"]
-    assert insertion["columns"]["Contact"]["per_run"] == [50.0, 25.0]
+    assert list(insertion.columns) == ["Grasp", "Contact", "Insert"]
+    assert insertion.columns["Contact"].per_run == [50.0, 25.0]
+    with pytest.raises(ValueError, match="task must be one of"):
+        aggregate_runs(runs, "stacking")
 
 
 def test_cli_prints_markdown_and_writes_json(tmp_path, capsys):

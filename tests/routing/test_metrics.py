@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from lerobot_meat.routing import metrics
-from lerobot_meat.routing.health import CollapseMonitor, effective_experts_from_counts
 from lerobot_meat.routing.metrics import balance_metrics
+from lerobot_meat.routing_health import CollapseMonitor, effective_experts_from_counts
 
 LN4 = math.log(4)
 
@@ -324,7 +324,7 @@ def test_effective_experts_from_counts_matches_balance_metrics():
 def test_collapse_monitor_warns_once_after_m_collapsed_steps_and_rearms(caplog):
     monitor = CollapseMonitor(threshold=1.1, patience=3, layer_names=["encoder.0", "decoder.0"])
     fired = []
-    with caplog.at_level(logging.WARNING, logger="lerobot_meat.routing.health"):
+    with caplog.at_level(logging.WARNING, logger="lerobot_meat.routing_health"):
         for values in ([1.0, 3.0], [1.05, 3.0], [1.0, float("nan")], [1.0, 3.0], [1.0, 3.0]):
             fired.append(monitor.update(values))
         assert fired == [[], [], ["encoder.0"], [], []]  # NaN neither breaks nor extends decoder's streak

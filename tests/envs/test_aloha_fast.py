@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 from lerobot.envs.factory import make_env
 
-from lerobot_meat.aloha_fast import AlohaFastEnv  # importing it registers the lerobot_meat/ gym ids
+from lerobot_meat.envs.configs import AlohaFastEnv, register_gym_envs
+
+register_gym_envs()  # lazy entry points: gym.make imports the simulator module
 
 
 def test_top_camera_frames_equal_gym_alohas_for_the_same_seed_and_actions():

@@ -1,0 +1,1 @@
+"""Datasets the lab makes: scripted demonstrations recorded as LeRobotDatasets (`scripted`)."""

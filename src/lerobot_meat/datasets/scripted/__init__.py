@@ -1,0 +1,1 @@
+"""Scripted ALOHA demonstrations: the scripts (`policies`), the recorder (`recorder`), its command (`cli`)."""

@@ -1,0 +1,68 @@
+"""`lerobot-meat-scripted`: record scripted ALOHA demonstrations as a LeRobotDataset."""
+
+import argparse
+import logging
+from pathlib import Path
+
+from lerobot_meat.datasets.scripted.policies import SCRIPTS
+from lerobot_meat.datasets.scripted.recorder import RecordingConfig, record_scripted_dataset
+from lerobot_meat.observation import ObservationSpec
+from lerobot_meat.tasks import ALOHA_CAMERAS
+
+
+def parse_args(argv: list[str] | None = None) -> RecordingConfig:
+    parser = argparse.ArgumentParser(
+        prog="lerobot-meat-scripted", description="Record scripted ALOHA demonstrations as a LeRobotDataset."
+    )
+    parser.add_argument("--task", required=True, choices=sorted(SCRIPTS))
+    parser.add_argument("--root", required=True, type=Path, help="where to write the dataset")
+    parser.add_argument("--num-episodes", type=int, default=50)
+    parser.add_argument(
+        "--cameras", default="top", help=f"comma-separated, from {','.join(ALOHA_CAMERAS)}; or none"
+    )
+    parser.add_argument("--image-height", type=int, default=480)
+    parser.add_argument("--image-width", type=int, default=640)
+    parser.add_argument("--environment-state", action="store_true", help="also record object poses")
+    parser.add_argument(
+        "--episode-length", type=int, default=None, help="default: the task's demonstration length"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="episode i uses seed + i")
+    parser.add_argument(
+        "--only-success", action="store_true", help="keep only episodes that reach the last reward stage"
+    )
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --root")
+    parser.add_argument("--no-shadows", action="store_true", help="render without shadows (faster on CPU)")
+    parser.add_argument("--repo-id", default=None, help="dataset repo id (default: local/<root name>)")
+    args = parser.parse_args(argv)
+    cameras = (
+        [] if args.cameras.strip().lower() == "none" else [c.strip() for c in args.cameras.split(",") if c]
+    )
+    observation = ObservationSpec(
+        cameras=cameras,
+        image_height=args.image_height,
+        image_width=args.image_width,
+        environment_state=args.environment_state,
+        shadows=not args.no_shadows,
+    )
+    try:
+        return RecordingConfig(
+            task=args.task, root=args.root, num_episodes=args.num_episodes, observation=observation,
+            episode_length=args.episode_length, seed=args.seed, only_success=args.only_success,
+            overwrite=args.overwrite, repo_id=args.repo_id,
+        )  # fmt: skip
+    except (ValueError, FileExistsError) as error:
+        parser.error(str(error))
+
+
+def main(argv: list[str] | None = None) -> None:
+    logging.basicConfig(level=logging.WARNING)
+    cfg = parse_args(argv)
+    summary = record_scripted_dataset(cfg)
+    print(
+        f"{summary['task']}: {summary['n_success']}/{summary['n_episodes']} scripted episodes reached the "
+        f"last reward stage ({summary['success_rate']:.0%}); {summary['n_saved']} saved to {cfg.root}"
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,129 @@
+"""LeRobot env configs of the lab's envs: light dataclasses only, no simulator import.
+
+The plugin imports this module so that `--env.type=aloha_fast` parses; the simulator module named by a
+config's gym entry point (`lerobot_meat.envs.aloha_fast`) is imported by gymnasium when the env is made,
+the way LeRobot keeps `envs/configs.py` apart from the simulator modules.
+"""
+
+from dataclasses import dataclass, field
+
+from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.envs.configs import EnvConfig
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
+
+from lerobot_meat.observation import ObservationSpec
+from lerobot_meat.tasks import TASKS, task_for_gym_id
+
+GYM_NAMESPACE = "lerobot_meat"
+
+
+def register_gym_envs() -> None:
+    """Register every task's `lerobot_meat/<gym id>` with its simulator module as a lazy entry point.
+
+    The entry point is a string, so registering imports no simulator; gymnasium imports the module on make.
+    """
+    import gymnasium as gym  # noqa: PLC0415 - only when an env is about to be made
+
+    entry_points = {"aloha_fast": "lerobot_meat.envs.aloha_fast:FastAlohaEnv"}
+    for spec in TASKS.values():
+        full_id = f"{GYM_NAMESPACE}/{spec.gym_id}"
+        if full_id not in gym.registry:
+            gym.register(
+                full_id,
+                entry_point=entry_points[spec.env_type],
+                kwargs={"task": spec.name},
+                nondeterministic=True,
+            )
+
+
+@EnvConfig.register_subclass("aloha_fast")
+@dataclass
+class AlohaFastEnv(EnvConfig):
+    """LeRobot env config of `FastAlohaEnv`: gym-aloha's tasks, rendering only the cameras a policy uses.
+
+    Args:
+        task: A registered ALOHA gym id ("AlohaTransferCube-v0" or "AlohaInsertion-v0").
+        cameras: Cameras to render, any of "top", "angle", "front_close" (empty: state only, then set
+            `environment_state=True` for a policy that needs object poses).
+        observation_height / observation_width: Rendered image size (default 480x640, like gym-aloha).
+        environment_state: Also observe the object poses as `observation.environment_state`.
+        shadows: Render shadows as gym-aloha does (frames then equal gym-aloha's); False is much faster on
+            CPU (see docs/benchmarks.md).
+        visualization_height / visualization_width: Size of the eval video frames (top camera).
+    """
+
+    task: str | None = "AlohaTransferCube-v0"
+    fps: int = 50
+    episode_length: int = 400
+    cameras: list[str] = field(default_factory=lambda: ["top"])
+    observation_height: int = 480
+    observation_width: int = 640
+    environment_state: bool = False
+    shadows: bool = True
+    visualization_height: int = 480
+    visualization_width: int = 640
+    render_mode: str = "rgb_array"
+    features: dict[str, PolicyFeature] = field(default_factory=dict)
+    features_map: dict[str, str] = field(default_factory=dict)
+
+    def __post_init__(self):
+        aloha_ids = [spec.gym_id for spec in TASKS.values() if spec.env_type == "aloha_fast"]
+        if self.task not in aloha_ids:
+            raise ValueError(f"`env.task` must be one of {aloha_ids}, got {self.task!r}")
+        spec = task_for_gym_id(self.task)
+        self.observation.validate(
+            spec, "env.", {"image_height": "observation_height", "image_width": "observation_width"}
+        )
+        if self.episode_length < 1:
+            raise ValueError(f"`env.episode_length` must be >= 1, got {self.episode_length}")
+        self.features = {
+            ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(spec.action_size,)),
+            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(spec.state_size,)),
+        }
+        self.features_map = {ACTION: ACTION, "agent_pos": OBS_STATE}
+        for camera in self.cameras:
+            self.features[f"pixels/{camera}"] = PolicyFeature(
+                type=FeatureType.VISUAL, shape=self.observation.image_shape()
+            )
+            self.features_map[f"pixels/{camera}"] = f"{OBS_IMAGES}.{camera}"
+        if self.environment_state:
+            self.features["environment_state"] = PolicyFeature(
+                type=FeatureType.ENV, shape=(spec.env_state_size,)
+            )
+            self.features_map["environment_state"] = OBS_ENV_STATE
+
+    @property
+    def observation(self) -> ObservationSpec:
+        """The observation fields of this config as the lab's one observation spec."""
+        return ObservationSpec(
+            cameras=list(self.cameras),
+            image_height=self.observation_height,
+            image_width=self.observation_width,
+            environment_state=self.environment_state,
+            shadows=self.shadows,
+        )
+
+    @property
+    def package_name(self) -> str:
+        return "lerobot_meat.envs.aloha_fast"
+
+    @property
+    def gym_id(self) -> str:
+        # Registered here rather than at plugin import, so that a vector env's worker process, which
+        # evaluates this property to make its env, registers the ids too (and only gymnasium is imported).
+        register_gym_envs()
+        return f"{GYM_NAMESPACE}/{self.task}"
+
+    @property
+    def gym_kwargs(self) -> dict:
+        return {
+            "cameras": tuple(self.cameras),
+            "observation_height": self.observation_height,
+            "observation_width": self.observation_width,
+            "environment_state": self.environment_state,
+            "shadows": self.shadows,
+            "visualization_height": self.visualization_height,
+            "visualization_width": self.visualization_width,
+            "render_mode": self.render_mode,
+            "max_episode_steps": self.episode_length,
+        }

@@ -1,0 +1,1 @@
+"""Evaluation beyond `lerobot-eval`'s success rate: stage-wise success (`stage_success`, `cli`)."""

@@ -1,0 +1,34 @@
+"""`lerobot-meat-stages`: the paper's stage-wise success table from `lerobot-eval` outputs."""
+
+import argparse
+import json
+from pathlib import Path
+
+from lerobot_meat.evaluation.stage_success import aggregate_runs, max_rewards_from_eval_info, to_markdown
+from lerobot_meat.tasks import TASKS
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        prog="lerobot-meat-stages", description="Stage-wise success (Table 1) from eval_info.json files."
+    )
+    parser.add_argument("eval_info", nargs="+", type=Path, help="eval_info.json files, one per run / seed")
+    parser.add_argument("--task", required=True, choices=sorted(TASKS))
+    parser.add_argument("--format", choices=["markdown", "json"], default="markdown")
+    parser.add_argument("--label", default="model", help="row label in the Markdown table")
+    parser.add_argument("--output", type=Path, default=None, help="also write the result here")
+    args = parser.parse_args(argv)
+    missing = [str(path) for path in args.eval_info if not path.is_file()]
+    if missing:
+        parser.error(f"eval_info file(s) not found: {missing}")
+    table = aggregate_runs([max_rewards_from_eval_info(path) for path in args.eval_info], args.task)
+    text = (
+        to_markdown(table, args.label) if args.format == "markdown" else json.dumps(table.to_dict(), indent=2)
+    )
+    print(text)
+    if args.output:
+        args.output.write_text(text)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,84 @@
+"""Stage-wise success (the paper's Table 1) from `lerobot-eval`'s `eval_info.json`.
+
+A task's rewards are stages (`TaskSpec.stage_names`; ALOHA Transfer Cube: 1 touch, 2 lift, 3 attempted
+transfer, 4 transfer). The rate of stage k is the share of episodes whose maximum reward reached k. Several
+runs (seeds) are aggregated as mean and sample standard deviation over runs, per column of the task's
+`table_columns`.
+"""
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lerobot_meat.tasks import get_task
+
+
+@dataclass
+class StageColumn:
+    """One column of a stage table: the success rate (%) of reaching `stage`, over runs."""
+
+    stage: int
+    mean: float
+    std: float  # sample std over runs; 0 with one run
+    per_run: list[float]
+
+
+@dataclass
+class StageTable:
+    """Stage-wise success of one model on one task, aggregated over runs (seeds)."""
+
+    task: str
+    n_runs: int
+    n_episodes: list[int]
+    columns: dict[str, StageColumn]
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def stage_rates(max_rewards, max_stage: int) -> dict[int, float]:
+    """{k: share of episodes whose max reward >= k} for k = 1..max_stage, from per-episode max rewards."""
+    rewards = np.asarray(max_rewards, dtype=float)
+    if rewards.size == 0:
+        raise ValueError("no episodes: max_rewards is empty")
+    return {k: float((rewards >= k).mean()) for k in range(1, max_stage + 1)}
+
+
+def max_rewards_from_eval_info(path: Path) -> list[float]:
+    """Per-episode max rewards of every task in one `eval_info.json`."""
+    info = json.loads(Path(path).read_text())
+    if "per_task" not in info:
+        raise ValueError(f"{path} has no 'per_task' entry; is it lerobot-eval's eval_info.json?")
+    return [reward for task in info["per_task"] for reward in task["metrics"]["max_rewards"]]
+
+
+def aggregate_runs(runs: list[list[float]], task: str) -> StageTable:
+    """The task's table columns per run (rates in percent), then mean / std over runs."""
+    spec = get_task(task)
+    per_run = [stage_rates(rewards, spec.max_stage) for rewards in runs]
+    columns = {}
+    for name, stage in spec.table_columns.items():
+        values = np.array([rates[stage] for rates in per_run]) * 100
+        columns[name] = StageColumn(
+            stage=stage,
+            mean=float(values.mean()),
+            std=float(values.std(ddof=1)) if len(values) > 1 else 0.0,
+            per_run=values.tolist(),
+        )
+    return StageTable(task=task, n_runs=len(runs), n_episodes=[len(r) for r in runs], columns=columns)
+
+
+def to_markdown(table: StageTable, label: str = "model") -> str:
+    names = list(table.columns)
+    header = "| model | " + " | ".join(names) + " |\n|---|" + "---|" * len(names) + "\n"
+    cells = [
+        f"{column.mean:.1f} ± {column.std:.1f}" if table.n_runs > 1 else f"{column.mean:.1f}"
+        for column in table.columns.values()
+    ]
+    episodes = "+".join(str(n) for n in table.n_episodes)
+    return (
+        f"{header}| {label} | " + " | ".join(cells) + " |\n\n"
+        f"Success rate (%) per stage; {table.n_runs} run(s), {episodes} episodes; mean ± std over runs.\n"
+    )

@@ -1,0 +1,121 @@
+"""The task registry: every constant that describes a task, declared once.
+
+Envs, the scripted recorder, experiment plans, stage-wise success and routing sources all read a task's gym
+id, rate, lengths, sizes, cameras, stage and phase names from here. Adding a task is one `TaskSpec` entry
+(and the env module that simulates it).
+
+This module is light (no simulator, no LeRobot import): the plugin's env configs import it.
+"""
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """What one task is, independent of how a policy observes it.
+
+    Attributes:
+        name: Short name used by the lab's CLIs and plans ("transfer_cube").
+        env_type: The LeRobot env type that simulates it (`--env.type`).
+        gym_id: The task's gym id as LeRobot's env configs name it (`--env.task`).
+        fps: Control rate (Hz).
+        episode_length: Default evaluation episode length (control steps).
+        demo_length: Length of a scripted demonstration (control steps; the paper's Table 9).
+        state_size: Size of `observation.state`.
+        action_size: Size of `action`.
+        env_state_size: Size of `observation.environment_state` (object poses).
+        cameras: Camera names the simulator can render.
+        stage_names: Name of each reward stage 0..max_stage (the reward is the stage reached).
+        table_columns: The paper's stage-wise success columns: column name -> reward stage.
+        phase_names: The scripted demonstration's phases, in order (the dataset's `phase_index` names).
+        instruction: The natural-language task string stored with every frame.
+    """
+
+    name: str
+    env_type: str
+    gym_id: str
+    fps: int
+    episode_length: int
+    demo_length: int
+    state_size: int
+    action_size: int
+    env_state_size: int
+    cameras: tuple[str, ...]
+    stage_names: tuple[str, ...]
+    table_columns: dict[str, int]
+    phase_names: tuple[str, ...]
+    instruction: str
+
+    @property
+    def max_stage(self) -> int:
+        """The reward stage that means success."""
+        return len(self.stage_names) - 1
+
+
+ALOHA_CAMERAS = ("top", "angle", "front_close")
+
+TASKS: dict[str, TaskSpec] = {
+    spec.name: spec
+    for spec in (
+        TaskSpec(
+            name="transfer_cube",
+            env_type="aloha_fast",
+            gym_id="AlohaTransferCube-v0",
+            fps=50,
+            episode_length=400,
+            demo_length=400,
+            state_size=14,
+            action_size=14,
+            env_state_size=7,
+            cameras=ALOHA_CAMERAS,
+            # gym-aloha's TransferCubeTask rewards: 1 touch, 2 lift, 3 attempted transfer, 4 success.
+            stage_names=("approach", "touch", "lift", "transfer", "success"),
+            table_columns={"Touch": 1, "Lift": 2, "Transfer": 4},
+            phase_names=("approach", "grasp", "lift-transport", "handoff", "release"),
+            instruction="Pick up the red cube with the right arm and hand it over to the left arm.",
+        ),
+        TaskSpec(
+            name="insertion",
+            env_type="aloha_fast",
+            gym_id="AlohaInsertion-v0",
+            fps=50,
+            episode_length=400,
+            demo_length=500,
+            state_size=14,
+            action_size=14,
+            env_state_size=14,
+            cameras=ALOHA_CAMERAS,
+            # gym-aloha's InsertionTask rewards: 1 touch both, 2 grasp both, 3 peg touches socket, 4 inserted.
+            stage_names=("approach", "touch_both", "grasp_both", "peg_touches_socket", "inserted"),
+            table_columns={"Grasp": 2, "Contact": 3, "Insert": 4},
+            phase_names=("approach", "grasp", "transport", "align", "insert"),
+            instruction="Pick up the peg and the socket and insert the peg into the socket in mid-air.",
+        ),
+    )
+}
+
+
+def get_task(name: str) -> TaskSpec:
+    """The registered task called `name`, or a ValueError that lists the registered ones."""
+    if name not in TASKS:
+        raise ValueError(f"task must be one of {sorted(TASKS)}, got {name!r}")
+    return TASKS[name]
+
+
+def task_for_gym_id(gym_id: str) -> TaskSpec:
+    """The registered task whose gym id is `gym_id` ("AlohaTransferCube-v0"), or a ValueError."""
+    for spec in TASKS.values():
+        if spec.gym_id == gym_id:
+            return spec
+    raise ValueError(f"gym id must be one of {[spec.gym_id for spec in TASKS.values()]}, got {gym_id!r}")
+
+
+def find_task(text: str | None) -> TaskSpec | None:
+    """The registered task named by `text`: a task name or a gym id, with or without a namespace."""
+    if not text:
+        return None
+    key = text.rsplit("/", 1)[-1]
+    for spec in TASKS.values():
+        if key in (spec.name, spec.gym_id):
+            return spec
+    return None

@@ -1,0 +1,116 @@
+"""The architecture's one-way arrows: the policy core imports no lab module, the plugin loads no simulator,
+and a checkpoint saved before the package was split into subpackages still loads."""
+
+import ast
+import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import torch
+from safetensors.torch import load_file
+
+from lerobot_meat import MEATPolicy
+
+PACKAGE = Path(__file__).resolve().parents[1] / "src" / "lerobot_meat"
+CORE = {"configuration_meat", "modeling_meat", "processor_meat", "moe", "routing_health"}
+# What the plugin entry point may load: the core, and the light registry, spec and env configs.
+PLUGIN_MODULES = {
+    "lerobot_meat",
+    *(f"lerobot_meat.{name}" for name in CORE),
+    "lerobot_meat.tasks",
+    "lerobot_meat.observation",
+    "lerobot_meat.envs",
+    "lerobot_meat.envs.configs",
+}
+SIMULATORS = ("mujoco", "dm_control", "gym_aloha", "gymnasium", "robosuite", "gymnasium_robotics")
+FIXTURE = Path(__file__).parent / "data" / "meat_checkpoint_flat_layout"
+
+
+def run_python(code: str) -> dict:
+    result = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, check=True
+    )
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def test_the_policy_core_imports_nothing_else_of_the_package():
+    for name in sorted(CORE):
+        tree = ast.parse((PACKAGE / f"{name}.py").read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("lerobot_meat"):
+                module = node.module.removeprefix("lerobot_meat").lstrip(".")
+                assert module in CORE, f"{name}.py imports lerobot_meat.{module}, which is not the core"
+            if isinstance(node, ast.Import):
+                for alias in node.names:
+                    assert not alias.name.startswith("lerobot_meat."), f"{name}.py imports {alias.name}"
+
+
+def test_plugin_import_and_a_policy_load_no_simulator_and_no_lab_module():
+    """Measured against what LeRobot's own modules that the plugin uses load (LeRobot 0.6 imports gymnasium
+    in its env configs; that is LeRobot's cost, not the plugin's)."""
+    loaded = run_python(
+        """
+        import json, sys
+        import lerobot.configs.policies, lerobot.envs.configs, lerobot.policies.act.modeling_act
+        import lerobot.policies.act.processor_act
+        baseline = set(sys.modules)
+        import lerobot_policy_meat
+        from lerobot.configs.types import FeatureType, PolicyFeature
+        from lerobot_meat import MEATConfig, MEATPolicy
+        config = MEATConfig(
+            input_features={"observation.state": PolicyFeature(FeatureType.STATE, (4,)),
+                            "observation.environment_state": PolicyFeature(FeatureType.ENV, (3,))},
+            output_features={"action": PolicyFeature(FeatureType.ACTION, (4,))},
+            dim_model=16, n_heads=2, dim_feedforward=32, n_encoder_layers=1, n_decoder_layers=1,
+            n_vae_encoder_layers=1, chunk_size=4, n_action_steps=4, pretrained_backbone_weights=None,
+        )
+        MEATPolicy(config)
+        print(json.dumps(sorted(set(sys.modules) - baseline)))
+        """
+    )
+    simulators = [name for name in loaded if name.split(".")[0] in SIMULATORS]
+    assert not simulators, f"importing the plugin loaded {simulators}"
+    ours = {name for name in loaded if name.split(".")[0] in ("lerobot_meat", "lerobot_policy_meat")}
+    lab = sorted(ours - PLUGIN_MODULES - {"lerobot_policy_meat"})
+    assert not lab, f"importing the plugin loaded lab modules {lab}"
+    assert "lerobot_meat.envs.configs" in ours  # the env type is registered
+
+
+def test_env_ids_register_lazily_and_making_the_env_imports_its_simulator():
+    state = run_python(
+        """
+        import json, sys
+        import lerobot_policy_meat
+        from lerobot.envs.configs import EnvConfig
+        cfg = EnvConfig.get_choice_class("aloha_fast")(cameras=[], environment_state=True, episode_length=2)
+        gym_id = cfg.gym_id
+        import gymnasium
+        registered = gym_id in gymnasium.registry
+        before_make = "mujoco" in sys.modules or "lerobot_meat.envs.aloha_fast" in sys.modules
+        env = gymnasium.make(gym_id, **cfg.gym_kwargs)
+        after_make = "lerobot_meat.envs.aloha_fast" in sys.modules
+        observation, _ = env.reset(seed=0)
+        print(json.dumps([gym_id, registered, before_make, after_make, list(observation)]))
+        """
+    )
+    assert state == [
+        "lerobot_meat/AlohaTransferCube-v0",
+        True,
+        False,
+        True,
+        ["agent_pos", "environment_state"],
+    ]
+
+
+def test_a_checkpoint_saved_before_the_split_into_subpackages_loads_with_the_same_outputs():
+    """The fixture was written by `save_pretrained` when the package was flat (aux-free, biased routers)."""
+    policy = MEATPolicy.from_pretrained(FIXTURE)
+    policy.eval()
+    expected = load_file(FIXTURE / "expected_outputs.safetensors")
+    batch = {key: value for key, value in expected.items() if key.startswith("observation.")}
+    with torch.no_grad():
+        chunk = policy.predict_action_chunk(batch)
+    torch.testing.assert_close(chunk, expected["action_chunk"])
+    assert any(moe.expert_bias.abs().sum() > 0 for moe in policy.moe_modules())  # the buffers were loaded
