@@ -190,9 +190,9 @@ def test_push_writes_a_model_card_that_describes_meat(tmp_path, monkeypatch):
     monkeypatch.setattr(HfApi, "upload_folder", fake_upload_folder)
     monkeypatch.setattr(ModelCard, "validate", lambda self, *a, **kw: None)
     train_cfg = TrainPipelineConfig(
-        dataset=DatasetConfig(repo_id="someone/aloha_scripted"), policy=policy.config
+        dataset=DatasetConfig(repo_id="someone/aloha_scripted"), policy=policy.config, steps=123
     )
-    policy.push_model_to_hub(train_cfg)
+    policy.push_model_to_hub(train_cfg)  # LeRobot's own push: its call of generate_model_card, per version
 
     assert uploaded["repo_id"] == "someone/meat-tiny"
     assert {"model.safetensors", "config.json", "train_config.json", "README.md"} <= set(uploaded["files"])
@@ -206,6 +206,11 @@ def test_push_writes_a_model_card_that_describes_meat(tmp_path, monkeypatch):
         "vae_encoder, encoder, decoder",
     ):
         assert text in card, text
+    # LeRobot 0.6 passes the training config to the card; 0.4 does not (then the card names the dataset).
+    card_with_cfg = policy.generate_model_card(
+        "someone/aloha_scripted", "meat", None, None, cfg=train_cfg, dataset_meta=None
+    )
+    assert "Trained for 123 steps at batch size 8" in str(card_with_cfg)
     assert "lerobot_policy_meat" in card and "meat" in card.split("---")[1]  # tags in the YAML header
 
 

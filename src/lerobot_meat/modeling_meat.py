@@ -7,6 +7,7 @@ aux-free bias update.
 """
 
 from importlib.resources import files
+from typing import Any
 
 import torch
 from huggingface_hub import ModelCard, ModelCardData
@@ -137,9 +138,19 @@ class MEATPolicy(ACTPolicy):
             moe.update_expert_bias(self.config.aux_free_bias_update_rate)
 
     def generate_model_card(
-        self, dataset_repo_id: str, model_type: str, license: str | None, tags: list[str] | None
+        self,
+        dataset_repo_id: str,
+        model_type: str,
+        license: str | None,
+        tags: list[str] | None,
+        cfg: Any = None,
+        dataset_meta: Any = None,
     ) -> ModelCard:
-        """A model card that says what MEAT is, its MoE settings and parameter counts, and cites the paper."""
+        """A model card that says what MEAT is, its MoE settings and parameter counts, and cites the paper.
+
+        LeRobot 0.4 calls this with the first four arguments; 0.6 also passes the training config (`cfg`,
+        whose steps and batch size the card then states) and the dataset metadata (unused here).
+        """
         card_data = ModelCardData(
             license=license or "apache-2.0",
             library_name="lerobot",
@@ -147,6 +158,11 @@ class MEATPolicy(ACTPolicy):
             tags=sorted(set(tags or []) | {"robotics", "lerobot", model_type, "mixture-of-experts", "act"}),
             model_name=model_type,
             datasets=dataset_repo_id,
+        )
+        training = (
+            f"Trained for {cfg.steps} steps at batch size {cfg.batch_size} on `{dataset_repo_id}`."
+            if cfg is not None and getattr(cfg, "steps", None)
+            else f"Trained on `{dataset_repo_id}`."
         )
         counts = parameter_counts(self)
         template = files("lerobot_meat").joinpath("templates/meat_modelcard_template.md").read_text("utf-8")
@@ -163,6 +179,7 @@ class MEATPolicy(ACTPolicy):
             norm_type=self.config.norm_type,
             total_params_m=f"{counts['total'] / 1e6:.1f}",
             active_params_m=f"{counts['active_per_token'] / 1e6:.1f}",
+            training=training,
         )
         card.validate()
         return card

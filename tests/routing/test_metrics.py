@@ -4,7 +4,6 @@ per-layer rows (Tables 6/7) and independent numpy computations of NN, NMI and PC
 import itertools
 import logging
 import math
-import timeit
 
 import numpy as np
 import pytest
@@ -334,10 +333,14 @@ def test_collapse_monitor_warns_once_after_m_collapsed_steps_and_rearms(caplog):
     assert fired == [[], [], ["decoder.0"], ["encoder.0"]]
 
 
-def test_collapse_monitor_accepts_a_mapping_and_is_cheap():
+def test_collapse_monitor_accepts_a_mapping_and_keeps_one_counter_per_layer():
+    """Its cost is measured in docs/routing.md; here: the state stays one counter per layer, whatever the
+    number of steps (nothing grows with training length)."""
     monitor = CollapseMonitor(patience=2)
     assert monitor.update({"dec.0": 1.0, "dec.1": 2.0}) == []
     assert monitor.update({"dec.0": 1.0, "dec.1": 2.0}) == ["dec.0"]
-    values = np.full(15, 3.0)  # the paper's 15 MoE layers
-    seconds = min(timeit.repeat(lambda: monitor.update(values), number=200, repeat=3)) / 200
-    assert seconds < 1e-3  # far below a training step (~0.5 s on this CPU); measured value in docs
+    values = np.full(15, 1.0)  # the paper's 15 MoE layers, all collapsed
+    monitor = CollapseMonitor(patience=3)
+    fired = [monitor.update(values) for _ in range(1000)]
+    assert [len(names) for names in fired[:4]] == [0, 0, 15, 0]  # once per collapse, at the patience
+    assert monitor.streak.shape == (15,) and monitor.step == 1000 and int(monitor.streak.max()) == 1000

@@ -1,6 +1,6 @@
 """Steps per second of gym-aloha vs aloha_fast, one process, the same seed and actions.
 
-    MUJOCO_GL=egl .venv/bin/python examples/aloha_fast_speed.py --steps 100
+    MUJOCO_GL=egl .venv/bin/python benchmarks/aloha_fast_speed.py --steps 100
 
 Also checks that aloha_fast's top-camera frames equal gym-aloha's at 480x640 (shadows on).
 """
@@ -13,7 +13,7 @@ import gym_aloha  # noqa: F401
 import gymnasium as gym
 import numpy as np
 
-import lerobot_meat.aloha_fast  # noqa: F401  (registers the lerobot_meat/ gym ids)
+import lerobot_meat.envs.aloha_fast  # noqa: F401  (registers the lerobot_meat/ gym ids)
 
 
 def steps_per_second(env: gym.Env, actions: np.ndarray, seed: int) -> tuple[float, list[np.ndarray]]:
