@@ -7,7 +7,7 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_meat import MEATConfig
-from lerobot_meat.benchmark import QUICK_TRANSFORMER_DIMS
+from lerobot_meat.bench.settings import QUICK_TRANSFORMER_DIMS
 
 STATE_DIM = 14
 IMAGE_SHAPE = (24, 32, 3)  # (H, W, C) as LeRobot stores images
