@@ -1,10 +1,11 @@
-"""Fifth-session measurement behind docs/benchmarks.md ("A per-call cost per weight element", "Page faults").
+"""The cost of a minor page fault, and of an `nn.Linear` call per input row and per call, on one CPU thread.
 
-Run with the project's venv on an idle machine: `.venv/bin/python docs/benchmark_runs/s5_weight_cost.py`.
+Behind docs/benchmarks.md ("A per-call cost per weight element", "Page faults"). Run with the project's
+venv on an idle machine: `.venv/bin/python benchmarks/linear_cost_per_row_and_call.py`.
 Prints (1) the cost of a minor page fault, (2) the time of an M x 512 input through a 512 -> 3200 (an
 expert's) and a 512 -> 9600 (the dense layer's) `nn.Linear` with the weights coming from DRAM, and through
 oneDNN's pre-packed `torch.utils.mkldnn.to_mkldnn(Linear)`, each with a fit time = a * M + b (b: the per-call
-cost of one weight matrix). Output of the fifth session's run: s5_weight_cost.txt.
+cost of one weight matrix). Output of the 2026-12-13 run: linear_cost_per_row_and_call_2026-12-13.txt.
 """
 
 import mmap

@@ -1,17 +1,19 @@
-"""Sixth-session follow-up to s5_weight_cost.py: is the per-call part b of time = a * M + b packing or DRAM?
+"""Is the per-call part b of an `nn.Linear`'s time a * M + b weight packing, or reading weights from DRAM?
 
-Run with the project's venv on an idle machine: `.venv/bin/python docs/benchmark_runs/s6_small_m.py`.
+The follow-up to linear_cost_per_row_and_call.py, behind docs/benchmarks.md ("What b is made of"). Run with
+the project's venv on an idle machine: `.venv/bin/python benchmarks/linear_per_call_cost_packing_vs_dram.py`.
 Times an M x 512 input through 512 -> 3200 (an expert's linear1) and 512 -> 9600 (the dense layer's) layers,
-as s5_weight_cost.py does, in five variants:
-  - `nn.Linear`, six in rotation, a 48 MiB buffer written between calls (weights from DRAM, as in s5);
+as linear_cost_per_row_and_call.py does, in five variants:
+  - `nn.Linear`, six in rotation, a 48 MiB buffer written between calls (weights from DRAM, as there);
   - the same with the buffer only read between calls (no dirty lines to write back);
   - one `nn.Linear` with nothing in between, M cycling 25..400 (its 6.25 MiB stay in the 32 MiB L3);
-  - one `nn.Linear` called 30 times in a row at the same M (session 1's "in isolation" setting);
+  - one `nn.Linear` called 30 times in a row at the same M (the "in isolation" setting of docs/benchmarks.md);
   - MKL's own pre-packed SGEMM (`torch.ops.mkl._mkl_reorder_linear_weight` / `_mkl_linear`, which
     Inductor's CPU freezing pass uses), packed once per M (it only runs packed at that M), weights from DRAM.
 The 512 -> 9600 matrix runs the written-buffer, cache-warm, same-call and pre-packed variants.
 If b were MKL packing the weights on every call, the pre-packed variant would lose it; if it were reading the
-weights from DRAM, the cache-warm one would. Output of the sixth session's run: s6_small_m.txt.
+weights from DRAM, the cache-warm one would. Output of two runs on 2026-12-13:
+linear_per_call_cost_packing_vs_dram_2026-12-13.txt.
 """
 
 import statistics

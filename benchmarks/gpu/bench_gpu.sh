@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The full MEAT benchmark on one CUDA GPU (sized for an H100: a few minutes, well under its 80 GB).
 #
-#   examples/bench_gpu.sh [OUT_DIR] [extra lerobot-meat-bench flags...]
+#   benchmarks/gpu/bench_gpu.sh [OUT_DIR] [extra lerobot-meat-bench flags...]
 #
 # OUT_DIR defaults to $OUT if set, else ./bench_gpu. Two calls of the same command, so that a run cut off by a
 # time limit still leaves the first one's files:
@@ -10,7 +10,7 @@
 # Both include torch.profiler op tables. The GPU's name and driver go to OUT_DIR/gpu.txt and the console log
 # to OUT_DIR/log.txt. Extra flags are appended to both calls, so they override the ones below (e.g.
 # `--batch-size 8`; not --layer / --no-layer). Needs the project installed (`pip install -e .`; on a machine
-# that has only torch, examples/gpu/run_on_device.sh installs carried wheels and calls this script); nothing is
+# that has only torch, benchmarks/gpu/run_on_device.sh installs carried wheels and calls this script); nothing is
 # downloaded (random weights, no ImageNet backbone, HF_HUB_OFFLINE=1). DEVICE=cpu runs the same commands on
 # the CPU (with --quick: a smoke test of this script).
 #
@@ -33,7 +33,7 @@ fi
 bench() {  # bench NAME FLAGS...: one lerobot-meat-bench call, writing OUT_DIR/benchmark_<device>_NAME.{json,md}
     local name="$1"
     shift
-    "$PYTHON" -m lerobot_meat.benchmark \
+    "$PYTHON" -m lerobot_meat.bench \
         --device "$DEVICE" \
         --batch-size 32 \
         --profile \

@@ -10,7 +10,7 @@ Builds the device's import path from this machine's packages, in the device's or
 Python (3.12 there) and most versions differ from the device's, so this finds missing modules and the
 version clashes of the pinned packages, not everything the device could raise. Exit code: the benchmark's.
 
-    .venv/bin/python examples/gpu/check_imports.py
+    .venv/bin/python benchmarks/gpu/check_imports.py
 """
 
 import importlib.metadata
@@ -82,7 +82,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         path = build_path(Path(tmp))
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(map(str, path)), "HF_HUB_OFFLINE": "1"}
-        command = [sys.executable, "-S", "-m", "lerobot_meat.benchmark", "--quick", "--no-progress",
+        command = [sys.executable, "-S", "-m", "lerobot_meat.bench", "--quick", "--no-progress",
                    "--output", str(Path(tmp, "quick.json"))]  # fmt: skip
         result = subprocess.run(command, env=env, capture_output=True, text=True)
     print(f"quick benchmark with the device's import path: exit code {result.returncode}")
