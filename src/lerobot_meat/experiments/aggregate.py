@@ -1,0 +1,272 @@
+"""The experiment's tables as typed records, from finished runs only.
+
+- Table 1 per task and model: stage-wise success, mean ± std over seeds (`evaluation.stage_success`).
+- Table 3 per task and MEAT model: the routing figures of the dataset replay, mean ± std over seeds.
+- For every (model, reference) comparison: the difference in final-stage success with a percentile
+  bootstrap interval (`bootstrap_difference`).
+
+`aggregate_results` is a pure function of per-episode rewards and routing rows; `collect` reads those from a
+plan's run directories, and `aggregate_plan` does both. `to_dict()` gives the `results.json` layout.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lerobot_meat.evaluation.stage_success import StageTable, aggregate_runs, max_rewards_from_eval_info
+from lerobot_meat.experiments.plan import Plan
+from lerobot_meat.experiments.stages import read_routing_row
+from lerobot_meat.experiments.store import (
+    DatasetStatus,
+    Layout,
+    RunStatus,
+    read_dataset_status,
+    read_run_status,
+)
+from lerobot_meat.tasks import TASKS
+
+BOOTSTRAP_SAMPLES = 10_000
+BOOTSTRAP_SEED = 0
+
+# task -> model -> seed -> per-episode max rewards
+Rewards = Mapping[str, Mapping[str, Mapping[int, Sequence[float]]]]
+# task -> model -> seed -> Table 3 row (`routing/table3.json`'s first row)
+RoutingRows = Mapping[str, Mapping[str, Mapping[int, Mapping[str, Any]]]]
+
+
+@dataclass
+class BootstrapInterval:
+    """A difference in stage success (percentage points, A - B) and its percentile bootstrap interval."""
+
+    stage: int
+    difference_pp: float
+    ci_low_pp: float
+    ci_high_pp: float
+    level: float
+    n_boot: int
+    rng_seed: int
+    n_seeds: list[int]  # [A, B]
+    n_episodes: list[int]  # [A, B], over all seeds
+
+
+@dataclass
+class Difference:
+    model: str
+    reference: str
+    interval: BootstrapInterval
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"model": self.model, "reference": self.reference, **asdict(self.interval)}
+
+
+@dataclass
+class StageRow:
+    """Table 1's row of one model: its seeds and their stage table."""
+
+    seeds: list[int]
+    table: StageTable
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"seeds": self.seeds, **self.table.to_dict()}
+
+
+@dataclass
+class Figure:
+    """One Table 3 figure over seeds; None where no seed has a finite value."""
+
+    mean: float | None
+    std: float | None  # sample std; 0 with one seed
+    per_seed: list[float | None]
+
+
+@dataclass
+class RoutingRow:
+    """Table 3's row of one model: its seeds and every figure (keyed as in `routing.report`)."""
+
+    seeds: list[int]
+    figures: dict[str, Figure]
+
+
+@dataclass
+class TaskResults:
+    table1: dict[str, StageRow] = field(default_factory=dict)
+    table3: dict[str, RoutingRow] = field(default_factory=dict)
+    differences: list[Difference] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "table1": {model: row.to_dict() for model, row in self.table1.items()},
+            "table3": {model: asdict(row) for model, row in self.table3.items()},
+            "differences": [difference.to_dict() for difference in self.differences],
+        }
+
+
+@dataclass
+class Results:
+    tasks: dict[str, TaskResults]
+    failed: list[RunStatus] = field(default_factory=list)  # excluded from every table
+    pending: list[str] = field(default_factory=list)  # ids of runs not executed yet
+    plan: str = ""
+    datasets: dict[str, DatasetStatus] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "tasks": {task: results.to_dict() for task, results in self.tasks.items()},
+            "failed": [status.to_dict() for status in self.failed],
+            "pending": list(self.pending),
+            "plan": self.plan,
+            "datasets": {task: status.to_dict() for task, status in self.datasets.items()},
+        }
+
+
+def bootstrap_difference(
+    runs_a: Sequence[Sequence[float]],
+    runs_b: Sequence[Sequence[float]],
+    stage: int,
+    n_boot: int = BOOTSTRAP_SAMPLES,
+    seed: int = BOOTSTRAP_SEED,
+    level: float = 0.95,
+) -> BootstrapInterval:
+    """Difference in stage-`stage` success (percentage points, A - B) with a percentile bootstrap interval.
+
+    The estimate is the difference of the Table 1 means (mean over seeds of each seed's success rate).
+    Each bootstrap replicate resamples, for each model independently, its seeds with replacement and then
+    the episodes within every drawn seed with replacement. Episodes are 0/1, so drawing n of them with
+    replacement from a seed with rate p is exactly Binomial(n, p) / n, which is what is drawn (fast, and
+    the same distribution). With few seeds the seed level has little to resample: the interval is then
+    mostly episode noise and understates training-seed spread, which the ± std in Table 1 shows instead.
+    """
+    rng = np.random.default_rng(seed)
+
+    def replicate(runs: Sequence[Sequence[float]]) -> tuple[float, np.ndarray]:
+        if not runs or any(len(r) == 0 for r in runs):
+            raise ValueError("every run needs at least one episode")
+        n = np.array([len(r) for r in runs])
+        p = np.array([float((np.asarray(r, dtype=float) >= stage).mean()) for r in runs])
+        picks = rng.integers(0, len(runs), size=(n_boot, len(runs)))
+        rates = rng.binomial(n[picks], p[picks]) / n[picks]
+        return float(p.mean()), rates.mean(axis=1)
+
+    mean_a, boot_a = replicate(runs_a)
+    mean_b, boot_b = replicate(runs_b)
+    diffs = (boot_a - boot_b) * 100
+    alpha = (1 - level) / 2
+    low, high = np.quantile(diffs, [alpha, 1 - alpha])
+    return BootstrapInterval(
+        stage=stage,
+        difference_pp=(mean_a - mean_b) * 100,
+        ci_low_pp=float(low),
+        ci_high_pp=float(high),
+        level=level,
+        n_boot=n_boot,
+        rng_seed=seed,
+        n_seeds=[len(runs_a), len(runs_b)],
+        n_episodes=[sum(len(r) for r in runs_a), sum(len(r) for r in runs_b)],
+    )
+
+
+def _figure(values: Sequence[Any]) -> Figure:
+    array = np.array([np.nan if v is None else float(v) for v in values])
+    finite = array[np.isfinite(array)]
+    return Figure(
+        mean=float(finite.mean()) if finite.size else None,
+        std=float(finite.std(ddof=1)) if finite.size > 1 else (0.0 if finite.size else None),
+        per_seed=[None if not np.isfinite(v) else float(v) for v in array],
+    )
+
+
+def aggregate_results(
+    max_rewards: Rewards,
+    routing: RoutingRows,
+    comparisons: Sequence[tuple[str, str]],
+    failed: Sequence[RunStatus] = (),
+    pending: Sequence[str] = (),
+    n_boot: int = BOOTSTRAP_SAMPLES,
+) -> Results:
+    """The tables from finished runs; a comparison is reported per task when both models have runs."""
+    # routing.report draws with matplotlib; imported here so that reading a plan does not load it.
+    from lerobot_meat.routing.report import TABLE3_COLUMNS
+
+    tasks: dict[str, TaskResults] = {}
+    for task, models in max_rewards.items():
+        results = TaskResults()
+        for model, seeds in models.items():
+            if seeds:
+                ordered = sorted(seeds)
+                results.table1[model] = StageRow(
+                    ordered, aggregate_runs([list(seeds[s]) for s in ordered], task)
+                )
+        for model, rows in routing.get(task, {}).items():
+            if rows:
+                figures = {
+                    key: _figure([row.get(key) for row in rows.values()]) for _, key, _ in TABLE3_COLUMNS
+                }
+                results.table3[model] = RoutingRow(sorted(rows), figures)
+        for model, reference in comparisons:
+            if model in results.table1 and reference in results.table1:
+                runs_a = [list(models[model][s]) for s in sorted(models[model])]
+                runs_b = [list(models[reference][s]) for s in sorted(models[reference])]
+                interval = bootstrap_difference(runs_a, runs_b, TASKS[task].max_stage, n_boot=n_boot)
+                results.differences.append(Difference(model, reference, interval))
+        tasks[task] = results
+    return Results(tasks, list(failed), list(pending))
+
+
+@dataclass
+class Collected:
+    """What a plan's run directories hold: `aggregate_results`' inputs."""
+
+    max_rewards: dict[str, dict[str, dict[int, list[float]]]]
+    routing: dict[str, dict[str, dict[int, dict[str, Any]]]]
+    failed: list[RunStatus]
+    pending: list[str]
+
+
+def collect(plan: Plan, layout: Layout) -> Collected:
+    """Read every run's results; only runs whose status is done count."""
+    data = Collected({task: {model: {} for model in plan.models} for task in plan.tasks}, {}, [], [])
+    for run in plan.runs():
+        status = read_run_status(layout, run)
+        if status is None:
+            data.pending.append(run.id)
+            continue
+        if not status.done:
+            data.failed.append(status)
+            continue
+        directory = layout.run_dir(run)
+        try:
+            data.max_rewards[run.task][run.model][run.seed] = max_rewards_from_eval_info(
+                directory / "eval_info.json"
+            )
+            if plan.records_routing(run):
+                row = read_routing_row(directory / "routing" / "table3.json")
+                data.routing.setdefault(run.task, {}).setdefault(run.model, {})[run.seed] = row
+        except (OSError, ValueError, KeyError, IndexError) as error:
+            # A "done" run with unreadable files is reported, not silently dropped or allowed to crash.
+            data.max_rewards[run.task][run.model].pop(run.seed, None)
+            data.failed.append(
+                replace(status, failed_stage="aggregate", error=f"unreadable results: {error}")
+            )
+    return data
+
+
+def aggregate_plan(
+    plan: Plan, output_dir: Path | str | None = None, n_boot: int = BOOTSTRAP_SAMPLES
+) -> Results:
+    """The plan's results from whatever exists under its output directory (nothing is written)."""
+    layout = Layout(Path(output_dir or plan.output_dir))
+    data = collect(plan, layout)
+    results = aggregate_results(
+        data.max_rewards, data.routing, plan.comparison_pairs(), data.failed, data.pending, n_boot
+    )
+    results.plan = plan.name
+    for task in plan.tasks:
+        status = read_dataset_status(layout, task)
+        if status is not None:
+            results.datasets[task] = status
+    return results

@@ -1,0 +1,89 @@
+"""`lerobot-meat-experiment`: run, aggregate or validate an experiment plan.
+
+lerobot-meat-experiment run PLAN [--only 'transfer_cube/meat*/*'] [--skip-failed] [--output-dir DIR]
+lerobot-meat-experiment run PLAN --dry-run     # print the commands, run nothing
+lerobot-meat-experiment aggregate PLAN         # results.md / results.json from what exists
+lerobot-meat-experiment validate PLAN          # check the plan, print its runs and models' flags
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from lerobot_meat.experiments.commands import flag_value
+from lerobot_meat.experiments.execute import dry_run, execute_plan
+from lerobot_meat.experiments.executors import LocalExecutor
+from lerobot_meat.experiments.plan import Plan, PlanError, load_plan, select_runs
+from lerobot_meat.experiments.report import write_results
+from lerobot_meat.experiments.store import Layout
+
+PROG = "lerobot-meat-experiment"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROG, description="A resumable experiment harness for MEAT against ACT (paper Tables 1 and 3)."
+    )
+    commands = parser.add_subparsers(dest="command", required=True)
+    run = commands.add_parser(
+        "run", help="execute the plan's runs (finished ones are skipped), then aggregate"
+    )
+    run.add_argument("plan", type=Path)
+    run.add_argument("--output-dir", type=Path, default=None, help="default: the plan's output_dir")
+    run.add_argument(
+        "--only",
+        nargs="+",
+        default=None,
+        metavar="GLOB",
+        help="run ids to execute, e.g. 'transfer_cube/meat*/*'",
+    )
+    run.add_argument("--dry-run", action="store_true", help="print the commands, execute nothing")
+    run.add_argument("--skip-failed", action="store_true", help="do not retry runs that failed before")
+    run.add_argument("--no-progress", action="store_true")
+    aggregate = commands.add_parser("aggregate", help="tables from the runs that exist")
+    aggregate.add_argument("plan", type=Path)
+    aggregate.add_argument("--output-dir", type=Path, default=None)
+    validate = commands.add_parser("validate", help="check a plan and print its runs")
+    validate.add_argument("plan", type=Path)
+    return parser
+
+
+def print_plan(plan: Plan) -> None:
+    runs = plan.runs()
+    print(f"plan {plan.name}: {len(runs)} runs ({len(plan.tasks)} tasks x {len(plan.models)} models x "
+          f"{len(plan.seeds)} seeds)")  # fmt: skip
+    for name, model in plan.models.items():
+        flags = " ".join(f"{key}={flag_value(value)}" for key, value in plan.model_flags(name).items())
+        print(f"  {name}: --policy.type={model.type} {flags}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        plan = load_plan(args.plan)
+    except (PlanError, OSError) as error:
+        print(f"{PROG}: invalid plan {args.plan}: {error}", file=sys.stderr)
+        return 2
+    if args.command == "validate":
+        print_plan(plan)
+        return 0
+    layout = Layout(Path(args.output_dir or plan.output_dir))
+    if args.command == "run":
+        if args.dry_run:
+            dry_run(plan, layout, select_runs(plan.runs(), args.only))
+            return 0
+        executor = LocalExecutor(progress=not args.no_progress)
+        statuses = execute_plan(
+            plan, layout.root, only=args.only, retry_failed=not args.skip_failed, executor=executor
+        )
+        done = sum(status.done for status in statuses.values())
+        skipped = sum(status.skipped for status in statuses.values())
+        print(f"{len(statuses)} runs: {done} done ({skipped} skipped as finished or failed before), "
+              f"{len(statuses) - done} failed")  # fmt: skip
+    write_results(plan, layout.root)
+    print(layout.results_md.read_text())
+    print(f"written: {layout.results_md}, {layout.results_json}")
+    return 0

@@ -1,0 +1,142 @@
+"""The job-level interface every executor implements, and the two units of work it schedules.
+
+A `Job` is one (task, model, seed) run of a plan. Executors decide where and in what order jobs run; the
+work itself is the same everywhere:
+
+- `record_dataset(plan, layout, task, runner)` records a task's scripted dataset (once, before that task's
+  jobs; skipped when it exists),
+- `run_job(job, dataset, runner)` runs the job's stages (train, eval, routing), each skipped when its output
+  is complete, and writes the run's `status.json`.
+
+Both take the `CommandRunner` that starts the commands, so an executor can run them wherever it likes and
+tests can fake them. Neither raises for a failed command: the failure is recorded in the status they return,
+and the plan goes on.
+"""
+
+from __future__ import annotations
+
+import shlex
+from abc import ABC, abstractmethod
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+
+from lerobot_meat.experiments.plan import Plan, Run
+from lerobot_meat.experiments.stages import (
+    CommandRunner,
+    StageError,
+    dataset_stage,
+    read_json_object,
+    run_stages,
+)
+from lerobot_meat.experiments.store import (
+    DatasetStatus,
+    Layout,
+    RunStatus,
+    now,
+    read_run_status,
+    write_dataset_status,
+    write_json,
+    write_run_status,
+)
+
+# What a failed stage may raise besides StageError: a missing or unreadable file, a malformed one.
+STAGE_FAILURES = (StageError, OSError, ValueError, KeyError)
+SUMMARY_KEYS = ("n_episodes", "n_success", "n_saved", "success_rate")
+
+
+@dataclass(frozen=True)
+class Job:
+    """One (task, model, seed) run of a plan, with the output layout it writes to."""
+
+    plan: Plan
+    run: Run
+    layout: Layout
+
+    @property
+    def id(self) -> str:
+        return self.run.id
+
+
+def record_dataset(plan: Plan, layout: Layout, task: str, runner: CommandRunner) -> DatasetStatus:
+    """Record the task's scripted dataset unless it is complete; returns (and writes) its status."""
+    stage = dataset_stage(plan, layout, task)
+    if stage.is_complete():
+        summary = read_json_object(stage.output)
+        return DatasetStatus(task, "done", skipped=True, **{key: summary.get(key) for key in SUMMARY_KEYS})
+    logs = layout.dataset_logs(task)
+    logs.mkdir(parents=True, exist_ok=True)
+    (logs / "command.txt").write_text(shlex.join(stage.command) + "\n")
+    started = now()
+    try:
+        result = stage.run(runner, logs, plan.timeout_s)
+        summary = read_json_object(stage.output)
+        status = DatasetStatus(
+            task,
+            "done",
+            stage.command,
+            started,
+            duration_s=result.duration_s,
+            **{key: summary.get(key) for key in SUMMARY_KEYS},
+        )
+    except STAGE_FAILURES as error:
+        status = DatasetStatus(task, "failed", stage.command, started, error=str(error))
+    status.finished_at = now()
+    write_dataset_status(layout, status)
+    return status
+
+
+def run_job(job: Job, dataset: DatasetStatus, runner: CommandRunner) -> RunStatus:
+    """Run the job's stages in order, skipping complete ones; writes and returns the run's status.
+
+    A failed `dataset` fails the job at stage "dataset" without running anything.
+    """
+    plan, run, layout = job.plan, job.run, job.layout
+    directory = layout.run_dir(run)
+    directory.mkdir(parents=True, exist_ok=True)
+    stages = run_stages(plan, layout, run)
+    write_json(
+        directory / "commands.json",
+        {stage.name: {"argv": stage.command, "shell": shlex.join(stage.command)} for stage in stages},
+    )
+    previous = read_run_status(layout, run)
+    status = RunStatus(
+        run=run.id,
+        status="failed",
+        task=run.task,
+        model=run.model,
+        policy_type=plan.models[run.model].type,
+        seed=run.seed,
+        eval_seed=plan.eval.seed,
+        started_at=now(),
+        attempts=(previous.attempts if previous else 0) + 1,
+    )
+    current = "dataset"
+    try:
+        if not dataset.done:
+            raise StageError(f"dataset recording failed: {dataset.error or 'unknown error'}")
+        for stage in stages:
+            current = stage.name
+            result = stage.run(runner, directory, plan.timeout_s)
+            if result.skipped:
+                status.skipped_stages.append(stage.name)
+            else:
+                status.durations_s[stage.name] = result.duration_s
+        status.status = "done"
+    except STAGE_FAILURES as error:
+        status.failed_stage, status.error = current, str(error)
+    status.finished_at = now()
+    write_run_status(layout, run, status)
+    return status
+
+
+class Executor(ABC):
+    """Runs a plan's jobs and reports each one's status.
+
+    An implementation must record a job's task dataset (`record_dataset`, at most once per task per call)
+    before the job runs, run every job with `run_job`, and yield each job's `RunStatus` when the job ends,
+    in any order. Jobs are independent once their dataset exists, so they may run concurrently.
+    """
+
+    @abstractmethod
+    def run(self, jobs: Sequence[Job]) -> Iterator[RunStatus]:
+        """Execute `jobs`, yielding each job's status as it finishes."""

@@ -1,0 +1,341 @@
+"""The experiment plan: typed dataclasses that draccus decodes from a YAML or JSON file.
+
+A plan names tasks (from `lerobot_meat.tasks`), seeds, what the policy observes
+(`lerobot_meat.observation.ObservationSpec`), the scripted dataset to record, the training and evaluation
+settings, the routing replay, and the models (policy type + `--policy.*` overrides).
+
+draccus checks the structure (unknown and missing keys, types; see `decoding`); each dataclass's
+`__post_init__` checks the values, and `Plan.__post_init__` what spans sections (tasks against observation,
+models against each other). Every error is a `PlanError` whose message names the plan field:
+"plan field 'eval.n_episodes' must be ...".
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import json
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from lerobot_meat.experiments.decoding import Bool, Int, Number, PlanError, Str, decode, fail
+from lerobot_meat.observation import ObservationSpec
+from lerobot_meat.tasks import TASKS
+
+NAME_PATTERN = re.compile(r"^[A-Za-z0-9_.-]+$")
+FLAG_NAME_PATTERN = re.compile(r"^[A-Za-z_][A-Za-z0-9_.]*$")
+# MEATConfig's defaults for the fields the FLOP match needs, used when a plan leaves them out. Checked
+# against MEATConfig by the tests, so that reading a plan does not import LeRobot's policies.
+MEAT_DEFAULTS = {"dim_feedforward": 3200, "top_k": 2, "n_shared_experts": 1}
+# The baseline a plan gets when it names none: "act" when that is one of its models. A written
+# `baseline: null` means no baseline, so "not written" needs a value of its own; model names cannot hold
+# spaces, so this one never names a model.
+AUTO_BASELINE = "act if it is a model"
+# Flags the harness sets itself; a plan setting them too would be silently overridden or clash.
+RESERVED_POLICY_FLAGS = ("type", "path", "device", "push_to_hub")
+
+
+def _at_least(section: str, spec: Any, **minimums: int) -> None:
+    for name, minimum in minimums.items():
+        value = getattr(spec, name)
+        if value is not None and value < minimum:
+            fail(f"{section}.{name}", f"must be >= {minimum}, got {value}")
+
+
+def _check_flags(field_name: str, flags: Mapping[str, Any]) -> None:
+    """Flags are `name -> value`, rendered as `--policy.name=value` / `--env.name=value`."""
+    for key, value in flags.items():
+        if not FLAG_NAME_PATTERN.match(key):
+            fail(field_name, f"has a bad flag name {key!r}")
+        if isinstance(value, Mapping):
+            fail(
+                f"{field_name}.{key}",
+                f"must not be a mapping (nested flags are not supported), got {value!r}",
+            )
+
+
+# --- sections ---------------------------------------------------------------------------------------------
+@dataclass
+class DatasetSpec:
+    """`dataset:` the scripted demonstrations recorded once per task by `lerobot-meat-scripted`."""
+
+    num_episodes: Int = 50
+    episode_length: Int | None = None  # None: the task's demonstration length
+    seed: Int = 0  # episode i uses seed + i
+    only_success: Bool = False
+    shadows: Bool = True
+
+    def __post_init__(self) -> None:
+        _at_least("dataset", self, num_episodes=1, episode_length=1, seed=0)
+
+
+@dataclass
+class TrainSpec:
+    """`train:` the `lerobot-train` settings shared by every run."""
+
+    steps: Int
+    batch_size: Int = 8
+    num_workers: Int = 0
+    log_freq: Int = 100
+    device: Str = "cpu"
+    flags: list[Str] = field(default_factory=list)  # extra `--name=value` arguments, verbatim
+
+    def __post_init__(self) -> None:
+        _at_least("train", self, steps=1, batch_size=1, num_workers=0, log_freq=1)
+        if not all(flag.startswith("--") for flag in self.flags):
+            fail("train.flags", f"must be a list of '--name=value' strings, got {self.flags!r}")
+
+
+@dataclass
+class EvalSpec:
+    """`eval:` the `lerobot-eval` settings; `seed` is the same for every run, so every model meets the same
+    evaluation episodes."""
+
+    n_episodes: Int
+    seed: Int
+    batch_size: Int = 10
+    env_type: Str = "aloha_fast"
+    # One length for every task, or task -> length; None is the env's default.
+    episode_length: Int | dict[str, Int | None] | None = None
+    env_flags: dict[str, Any] = field(default_factory=dict)
+    device: Str | None = None  # None: train.device
+
+    def __post_init__(self) -> None:
+        _at_least("eval", self, n_episodes=1, seed=0, batch_size=1)
+        if isinstance(self.episode_length, Mapping):
+            for task, length in self.episode_length.items():
+                if length is not None and length < 1:
+                    fail(f"eval.episode_length.{task}", f"must be >= 1, got {length}")
+        else:
+            _at_least("eval", self, episode_length=1)
+        _check_flags("eval.env_flags", self.env_flags)
+        # The observation block and the harness set these (dataset and env must agree), so setting them
+        # here as well is an error rather than a silent override.
+        managed = {"type", "task", "episode_length"}
+        if self.env_type == "aloha_fast":
+            managed |= {"cameras", "environment_state", "observation_height", "observation_width"}
+        clash = sorted(managed & set(self.env_flags))
+        if clash:
+            fail("eval.env_flags", f"sets {clash}, which the harness sets (observation / eval keys)")
+        # lerobot-eval builds batch_size envs; more than n_episodes only costs memory.
+        self.batch_size = min(self.batch_size, self.n_episodes)
+
+    def episode_length_for(self, task: str) -> int | None:
+        if isinstance(self.episode_length, Mapping):
+            return self.episode_length.get(task)
+        return self.episode_length
+
+
+@dataclass
+class RoutingSpec:
+    """`routing:` the `lerobot-meat-routing` dataset replay of MEAT runs (Table 3)."""
+
+    enabled: Bool = True
+    episodes: Int = 5
+    max_steps: Int | None = None
+
+    def __post_init__(self) -> None:
+        _at_least("routing", self, episodes=1, max_steps=1)
+
+
+@dataclass
+class ModelSpec:
+    """`models.<name>:` a policy type and its own `--policy.*` flags (on top of the plan's `policy_flags`).
+
+    `flop_match: <meat model>` makes a dense model as wide as that MEAT model's active experts. Checked by
+    `Plan.__post_init__`, which knows the model's name and the other models.
+    """
+
+    type: Str
+    flags: dict[str, Any] = field(default_factory=dict)
+    flop_match: Str | None = None
+    description: Str = ""
+
+
+def flop_matched_feedforward(meat_flags: Mapping[str, Any]) -> int:
+    """A dense FFN as wide as MEAT's active experts: ff * (top_k + n_shared_experts).
+
+    Each token runs top_k routed experts and the shared ones, all `dim_feedforward` wide, so a dense FFN of
+    that total width has the same multiply-accumulates per token (router excluded, it is dim x n_experts).
+    """
+    values = {key: int(meat_flags.get(key, default)) for key, default in MEAT_DEFAULTS.items()}
+    return values["dim_feedforward"] * (values["top_k"] + values["n_shared_experts"])
+
+
+@dataclass(frozen=True)
+class Run:
+    """One (task, model, seed) of a plan: the unit an executor runs."""
+
+    task: str
+    model: str
+    seed: int
+
+    @property
+    def id(self) -> str:
+        return f"{self.task}/{self.model}/seed_{self.seed}"
+
+
+def select_runs(runs: Sequence[Run], only: Sequence[str] | None) -> list[Run]:
+    """Runs whose id (`task/model/seed_N`) matches any of the glob patterns (all when none are given)."""
+    if not only:
+        return list(runs)
+    return [run for run in runs if any(fnmatch.fnmatchcase(run.id, pattern) for pattern in only)]
+
+
+# --- the plan ---------------------------------------------------------------------------------------------
+@dataclass
+class Plan:
+    """A whole plan file. After construction the defaults that depend on other fields are filled in."""
+
+    name: Str
+    tasks: list[Str]
+    seeds: list[Int]
+    train: TrainSpec
+    eval: EvalSpec
+    models: dict[str, ModelSpec]
+    description: Str = ""
+    output_dir: Path | None = None  # None: outputs/experiments/<name>
+    # `observation.shadows` follows `dataset.shadows`, where plans spell the recorder's render option.
+    observation: ObservationSpec = field(default_factory=ObservationSpec)
+    dataset: DatasetSpec = field(default_factory=DatasetSpec)
+    routing: RoutingSpec = field(default_factory=RoutingSpec)
+    policy_flags: dict[str, Any] = field(default_factory=dict)  # every model's `--policy.*` flags
+    baseline: Str | None = AUTO_BASELINE  # compared with every other model
+    comparisons: list[list[Str]] = field(default_factory=list)  # more [model, reference] pairs
+    timeout_s: Number | None = None  # per command
+
+    def __post_init__(self) -> None:
+        if not NAME_PATTERN.match(self.name):
+            fail("name", f"may hold only letters, digits, '_', '.', '-', got {self.name!r}")
+        self.output_dir = Path(self.output_dir or f"outputs/experiments/{self.name}")
+        self._check_tasks_and_seeds()
+        self.observation.shadows = self.dataset.shadows
+        for task in self.tasks:
+            try:
+                self.observation.validate(TASKS[task], prefix="observation.")
+            except ValueError as error:
+                raise PlanError(f"plan field 'observation' does not fit task {task!r}: {error}") from error
+        if isinstance(self.eval.episode_length, Mapping):
+            unknown = sorted(set(self.eval.episode_length) - set(self.tasks))
+            if unknown:
+                fail("eval.episode_length", f"names task(s) {unknown} that are not in 'tasks'")
+        if self.eval.device is None:
+            self.eval.device = self.train.device
+        self._check_models()
+        if self.baseline == AUTO_BASELINE:
+            self.baseline = "act" if "act" in self.models else None
+        if self.baseline is not None and self.baseline not in self.models:
+            fail("baseline", f"must name a model, got {self.baseline!r} (models: {sorted(self.models)})")
+        for i, pair in enumerate(self.comparisons):
+            if not (len(pair) == 2 and all(p in self.models for p in pair) and pair[0] != pair[1]):
+                fail(
+                    f"comparisons[{i}]",
+                    f"must be [model, reference] of two different models from {sorted(self.models)}, "
+                    f"got {pair!r}",
+                )
+        if self.timeout_s is not None and self.timeout_s <= 0:
+            fail("timeout_s", f"must be a positive number of seconds, got {self.timeout_s!r}")
+
+    def _check_tasks_and_seeds(self) -> None:
+        if not self.tasks:
+            fail("tasks", "must be a non-empty list")
+        for task in self.tasks:
+            if task not in TASKS:
+                fail("tasks", f"holds {task!r}, which is not one of {sorted(TASKS)}")
+        if len(set(self.tasks)) != len(self.tasks):
+            fail("tasks", f"has duplicates: {self.tasks}")
+        if not self.seeds:
+            fail("seeds", "must be a non-empty list of integers")
+        for i, seed in enumerate(self.seeds):
+            if seed < 0:
+                fail(f"seeds[{i}]", f"must be >= 0, got {seed}")
+        if len(set(self.seeds)) != len(self.seeds):
+            fail("seeds", f"has duplicates: {self.seeds}")
+
+    def _check_models(self) -> None:
+        if not self.models:
+            fail("models", "must be a non-empty mapping name -> model")
+        _check_flags("policy_flags", self.policy_flags)
+        for reserved in RESERVED_POLICY_FLAGS:
+            if reserved in self.policy_flags:
+                fail("policy_flags", f"sets {reserved!r}, which the harness sets")
+        for name, model in self.models.items():
+            where = f"models.{name}"
+            if not NAME_PATTERN.match(name):
+                fail("models", f"has the name {name!r}; names may hold only letters, digits, '_', '.', '-'")
+            if not model.type:
+                fail(f"{where}.type", "must be a non-empty string")
+            _check_flags(f"{where}.flags", model.flags)
+            for reserved in RESERVED_POLICY_FLAGS:
+                if reserved in model.flags:
+                    fail(f"{where}.flags", f"sets {reserved!r}, which the harness sets")
+            if model.flop_match is None:
+                continue
+            target = self.models.get(model.flop_match)
+            if target is None or target.type != "meat":
+                fail(f"{where}.flop_match", f"must name a meat model, got {model.flop_match!r}")
+            if model.type == "meat":
+                fail(f"{where}.flop_match", "is for dense models; a meat model must not set it")
+            if "dim_feedforward" in model.flags:
+                fail(f"{where}.flop_match", "and flags.dim_feedforward are both set; set one of them")
+
+    def model_flags(self, model: str) -> dict[str, Any]:
+        """A model's `--policy.*` flags: the plan's `policy_flags`, the model's own, then the FLOP match."""
+        spec = self.models[model]
+        flags = {**self.policy_flags, **spec.flags}
+        if spec.flop_match is not None:
+            flags["dim_feedforward"] = flop_matched_feedforward(self.model_flags(spec.flop_match))
+        return flags
+
+    def comparison_pairs(self) -> list[tuple[str, str]]:
+        """(model, reference) pairs: every model against the baseline, then the listed comparisons."""
+        pairs = [(name, self.baseline) for name in self.models if self.baseline and name != self.baseline]
+        for model, reference in self.comparisons:
+            if (model, reference) not in pairs:
+                pairs.append((model, reference))
+        return pairs
+
+    def runs(self) -> list[Run]:
+        """Every (task, model, seed), task-major so that one task's dataset serves its runs back to back."""
+        return [Run(task, model, seed) for task in self.tasks for model in self.models for seed in self.seeds]
+
+    def records_routing(self, run: Run) -> bool:
+        return self.routing.enabled and self.models[run.model].type == "meat"
+
+    def to_dict(self) -> dict[str, Any]:
+        """The plan with every default written out; `parse_plan` reads it back to an equal plan."""
+        # asdict, not draccus.encode: encode's handling of postponed annotations differs between versions.
+        data = asdict(self)
+        data["output_dir"] = str(self.output_dir)
+        del data["observation"]["shadows"]  # written as dataset.shadows
+        return data
+
+
+# --- reading a plan ---------------------------------------------------------------------------------------
+def load_plan(path: Path | str) -> Plan:
+    """Read a YAML (.yaml/.yml) or JSON plan and validate it; `PlanError` names the bad field."""
+    path = Path(path)
+    text = path.read_text()
+    if path.suffix in (".yaml", ".yml"):
+        import yaml
+
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as error:
+            raise PlanError(f"{path}: not valid YAML: {error}") from error
+    else:
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as error:
+            raise PlanError(f"{path}: not valid JSON: {error}") from error
+    return parse_plan(data)
+
+
+def parse_plan(data: Any) -> Plan:
+    """Decode and validate a plan given as a dict (what `load_plan` reads)."""
+    observation = data.get("observation") if isinstance(data, Mapping) else None
+    if isinstance(observation, Mapping) and "shadows" in observation:
+        fail("observation.shadows", "is not a plan field: the recorder's shadows are 'dataset.shadows'")
+    return decode(Plan, data)

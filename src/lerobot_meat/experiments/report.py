@@ -1,0 +1,113 @@
+"""`results.md` and `results.json`: the aggregated records rendered for a person and for tools."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from lerobot_meat.experiments.aggregate import BOOTSTRAP_SAMPLES, Results, aggregate_plan
+from lerobot_meat.experiments.plan import Plan
+from lerobot_meat.experiments.store import Layout, write_json
+from lerobot_meat.tasks import TASKS
+
+
+def _pm(mean: float | None, std: float | None, n: int, spec: str = "{:.1f}") -> str:
+    if mean is None:
+        return "n/a"
+    return spec.format(mean) + (f" ± {spec.format(std)}" if n > 1 and std is not None else "")
+
+
+def _table1(task: str, results: Results) -> list[str]:
+    columns = list(TASKS[task].table_columns)
+    lines = [f"## {task}\n\n### Table 1: stage-wise success (%)\n"]
+    lines.append("| model | " + " | ".join(columns) + " | seeds | episodes/seed |")
+    lines.append("|---|" + "---|" * (len(columns) + 2))
+    for model, row in results.tasks[task].table1.items():
+        table = row.table
+        cells = [_pm(table.columns[c].mean, table.columns[c].std, table.n_runs) for c in columns]
+        episodes = "/".join(str(n) for n in sorted(set(table.n_episodes)))
+        lines.append(f"| {model} | " + " | ".join(cells) + f" | {table.n_runs} | {episodes} |")
+    lines.append("\nMean ± sample std over training seeds; every model is evaluated on the same episodes.\n")
+    return lines
+
+
+def _table3(task: str, results: Results) -> list[str]:
+    # routing.report draws with matplotlib; imported here so that reading a plan does not load it.
+    from lerobot_meat.routing.report import TABLE3_COLUMNS
+
+    table3 = results.tasks[task].table3
+    if not table3:
+        return []
+    lines = ["### Table 3: routing (dataset replay)\n"]
+    lines.append("| model | " + " | ".join(name for name, _, _ in TABLE3_COLUMNS) + " | seeds |")
+    lines.append("|---|" + "---|" * (len(TABLE3_COLUMNS) + 1))
+    for model, row in table3.items():
+        n = len(row.seeds)
+        cells = []
+        for _, key, spec in TABLE3_COLUMNS:
+            figure = row.figures[key]
+            if spec == "pct":
+                mean = None if figure.mean is None else 100 * figure.mean
+                std = None if figure.std is None else 100 * figure.std
+                cells.append(_pm(mean, std, n) + ("%" if mean is not None else ""))
+            else:
+                cells.append(_pm(figure.mean, figure.std, n, spec))
+        lines.append(f"| {model} | " + " | ".join(cells) + f" | {n} |")
+    return lines + [""]
+
+
+def _differences(task: str, results: Results) -> list[str]:
+    differences = results.tasks[task].differences
+    if not differences:
+        return []
+    lines = [f"### Final-stage (reward {TASKS[task].max_stage}) success: differences\n"]
+    lines.append("| model | reference | difference (pp) | 95% bootstrap CI (pp) | seeds | episodes |")
+    lines.append("|---|---|---|---|---|---|")
+    for d in differences:
+        i = d.interval
+        lines.append(
+            f"| {d.model} | {d.reference} | {i.difference_pp:+.1f} | "
+            f"[{i.ci_low_pp:+.1f}, {i.ci_high_pp:+.1f}] | "
+            f"{i.n_seeds[0]} vs {i.n_seeds[1]} | {i.n_episodes[0]} vs {i.n_episodes[1]} |"
+        )
+    first = differences[0].interval
+    lines.append(
+        f"\nPercentile bootstrap ({first.n_boot} replicates, numpy RNG seed {first.rng_seed}) resampling "
+        "seeds, then episodes within seeds.\n"
+    )
+    return lines
+
+
+def results_markdown(results: Results, title: str = "") -> str:
+    """Table 1, Table 3 and the differences for every task, then failed and pending runs and datasets."""
+    lines = [f"# {title}\n" if title else ""]
+    for task in results.tasks:
+        lines += _table1(task, results) + _table3(task, results) + _differences(task, results)
+    if results.failed:
+        lines.append("## Failed runs (excluded from every table)\n")
+        lines.append("| run | stage | error |\n|---|---|---|")
+        for status in results.failed:
+            error = " ".join(str(status.error or "").split())[:300].replace("|", "\\|")
+            lines.append(f"| {status.run} | {status.failed_stage or ''} | {error} |")
+        lines.append("")
+    if results.pending:
+        lines.append(f"## Not run yet ({len(results.pending)})\n")
+        lines.append(", ".join(results.pending) + "\n")
+    text = "\n".join(lines)
+    for task, status in results.datasets.items():
+        text += (
+            f"\nDataset {task}: {status.status}, {status.n_saved} episodes saved, "
+            f"{status.n_success}/{status.n_episodes} scripted successes.\n"
+        )
+    return text
+
+
+def write_results(
+    plan: Plan, output_dir: Path | str | None = None, n_boot: int = BOOTSTRAP_SAMPLES
+) -> Results:
+    """Aggregate what exists and write `<output_dir>/results.{json,md}`; returns the results."""
+    layout = Layout(Path(output_dir or plan.output_dir))
+    results = aggregate_plan(plan, layout.root, n_boot)
+    layout.root.mkdir(parents=True, exist_ok=True)
+    write_json(layout.results_json, results.to_dict())
+    layout.results_md.write_text(results_markdown(results, f"Experiment {plan.name}"))
+    return results

@@ -1,0 +1,168 @@
+"""Where a plan's outputs live, and the status records written there.
+
+    <output_dir>/plan.json                        the plan with every default written out
+    <output_dir>/data/<task>/                     the task's scripted dataset (LeRobotDataset)
+    <output_dir>/data/<task>.status.json          its recording status
+    <output_dir>/data/<task>.logs/                the recorder's command and stdout / stderr
+    <output_dir>/runs/<task>/<model>/seed_<seed>/ one run: commands.json, status.json, <stage>.std*.log,
+                                                  train/, eval/, eval_info.json, routing/
+    <output_dir>/results.{json,md}                the aggregated tables
+
+Every JSON file is written next to its target and renamed into place, so an interrupted invocation never
+leaves half a status file that a later one would misread.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, ClassVar, TypeVar
+
+from lerobot_meat.experiments.plan import Run
+
+CHECKPOINT = Path("train") / "checkpoints" / "last" / "pretrained_model"
+Record = TypeVar("Record", bound="_StatusRecord")
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The on-disk layout under one output directory."""
+
+    root: Path
+
+    @property
+    def plan_file(self) -> Path:
+        return self.root / "plan.json"
+
+    @property
+    def results_json(self) -> Path:
+        return self.root / "results.json"
+
+    @property
+    def results_md(self) -> Path:
+        return self.root / "results.md"
+
+    def dataset_root(self, task: str) -> Path:
+        return self.root / "data" / task
+
+    def dataset_status(self, task: str) -> Path:
+        return self.root / "data" / f"{task}.status.json"
+
+    def dataset_logs(self, task: str) -> Path:
+        return self.root / "data" / f"{task}.logs"
+
+    def run_dir(self, run: Run) -> Path:
+        return self.root / "runs" / run.task / run.model / f"seed_{run.seed}"
+
+    def checkpoint(self, run: Run) -> Path:
+        return self.run_dir(run) / CHECKPOINT
+
+
+def now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write `data` as JSON atomically (a temporary file renamed over the target)."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
+    tmp.replace(path)
+
+
+class _StatusRecord:
+    """What the status records share: `done`, and their JSON, which leaves out `skipped` (a property of one
+    invocation) and the `OPTIONAL` fields that are unset. Files are read back leniently: hand-written or
+    older ones may lack keys or hold more."""
+
+    OPTIONAL: ClassVar[tuple[str, ...]] = ()
+    status: str  # "done" or "failed"; declared by each record's dataclass
+
+    @property
+    def done(self) -> bool:
+        return self.status == "done"
+
+    def to_dict(self) -> dict[str, Any]:
+        data = asdict(self)
+        del data["skipped"]
+        for key in self.OPTIONAL:
+            if data[key] is None:
+                del data[key]
+        return data
+
+    @classmethod
+    def from_dict(cls: type[Record], data: dict[str, Any]) -> Record:
+        names = {f.name for f in fields(cls) if f.init}
+        return cls(**{key: value for key, value in data.items() if key in names})
+
+
+@dataclass
+class RunStatus(_StatusRecord):
+    """`status.json` of one run. `done` runs are skipped by later invocations; `failed` ones say where."""
+
+    OPTIONAL: ClassVar[tuple[str, ...]] = ("failed_stage", "error")
+
+    run: str
+    status: str  # "done" or "failed"
+    task: str = ""
+    model: str = ""
+    policy_type: str = ""
+    seed: int | None = None
+    eval_seed: int | None = None
+    started_at: str | None = None
+    finished_at: str | None = None
+    attempts: int = 0
+    durations_s: dict[str, float] = field(default_factory=dict)
+    skipped_stages: list[str] = field(default_factory=list)
+    failed_stage: str | None = None
+    error: str | None = None
+    # Not written: true when this invocation left the run as it was (finished, or failed and not retried).
+    skipped: bool = field(default=False, compare=False)
+
+
+@dataclass
+class DatasetStatus(_StatusRecord):
+    """`data/<task>.status.json`: how the task's scripted dataset was recorded (or why it failed)."""
+
+    OPTIONAL: ClassVar[tuple[str, ...]] = ("error",)
+
+    task: str
+    status: str  # "done" or "failed"
+    command: list[str] = field(default_factory=list)
+    started_at: str | None = None
+    finished_at: str | None = None
+    duration_s: float | None = None
+    n_episodes: int | None = None
+    n_success: int | None = None
+    n_saved: int | None = None
+    success_rate: float | None = None
+    error: str | None = None
+    skipped: bool = field(default=False, compare=False)  # not written: the dataset existed
+
+
+def _read(path: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def read_run_status(layout: Layout, run: Run) -> RunStatus | None:
+    """The run's status, or None when it has none yet (never run, or its status file is unreadable)."""
+    data = _read(layout.run_dir(run) / "status.json")
+    return None if data is None or "status" not in data else RunStatus.from_dict({"run": run.id, **data})
+
+
+def write_run_status(layout: Layout, run: Run, status: RunStatus) -> None:
+    write_json(layout.run_dir(run) / "status.json", status.to_dict())
+
+
+def read_dataset_status(layout: Layout, task: str) -> DatasetStatus | None:
+    data = _read(layout.dataset_status(task))
+    return None if data is None or "status" not in data else DatasetStatus.from_dict({"task": task, **data})
+
+
+def write_dataset_status(layout: Layout, status: DatasetStatus) -> None:
+    write_json(layout.dataset_status(status.task), status.to_dict())

@@ -1,0 +1,100 @@
+"""`lerobot-meat-experiment` (`python -m lerobot_meat.experiments`), and the harness with the real CLIs."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from lerobot_meat.experiments.cli import main
+
+PLANS = Path(__file__).resolve().parents[2] / "examples" / "plans"
+
+
+def test_validate_prints_the_runs_and_resolved_flags(capsys):
+    assert main(["validate", str(PLANS / "cpu_transfer_cube.yaml")]) == 0
+    out = capsys.readouterr().out
+    assert "plan cpu_transfer_cube: 12 runs (1 tasks x 4 models x 3 seeds)" in out
+    assert "  dense_act: --policy.type=act dim_model=128" in out and "dim_feedforward=1536" in out
+
+
+def test_an_invalid_plan_exits_2_naming_the_field(tmp_path, plan_dict, capsys):
+    plan_dict["eval"]["n_episodes"] = 0
+    path = tmp_path / "plan.json"
+    path.write_text(json.dumps(plan_dict))
+    assert main(["run", str(path)]) == 2
+    assert "plan field 'eval.n_episodes' must be >= 1" in capsys.readouterr().err
+    assert main(["validate", str(tmp_path / "missing.yaml")]) == 2
+
+
+def test_dry_run_prints_the_selected_commands_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "out"
+    argv = ["run", str(PLANS / "cpu_both_tasks.yaml"), "--output-dir", str(out), "--dry-run"]
+    assert main([*argv, "--only", "insertion/meat/seed_1"]) == 0
+    printed = capsys.readouterr().out
+    assert printed.count("lerobot-train ") == 1 and "# insertion/meat/seed_1 routing" in printed
+    assert "# dataset insertion" in printed and "# dataset transfer_cube" not in printed
+    assert f"--output_dir={out}/runs/insertion/meat/seed_1/train" in printed
+    assert not out.exists()
+
+
+def test_aggregate_writes_the_results_of_what_exists(tmp_path, plan_dict, write_run, capsys):
+    path = tmp_path / "plan.json"
+    path.write_text(json.dumps(plan_dict))
+    write_run(tmp_path / "out", "transfer_cube", "act", 0, [4.0, 2.0])
+    assert main(["aggregate", str(path), "--output-dir", str(tmp_path / "out")]) == 0
+    printed = capsys.readouterr().out
+    assert "| act | 100.0 | 100.0 | 50.0 | 1 | 2 |" in printed and "## Not run yet (1)" in printed
+    assert json.loads((tmp_path / "out" / "results.json").read_text())["pending"] == [
+        "transfer_cube/meat/seed_0"
+    ]
+
+
+def test_python_dash_m_runs_the_cli():
+    result = subprocess.run(
+        [sys.executable, "-m", "lerobot_meat.experiments", "validate", str(PLANS / "gpu_paper.yaml")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "plan gpu_paper: 24 runs" in result.stdout
+
+
+@pytest.mark.slow
+def test_tiny_plan_end_to_end_with_the_real_clis(tmp_path, plan_dict, capsys):
+    models = {
+        "act": {"type": "act"},
+        "meat": {"type": "meat"},
+        "broken": {"type": "act", "flags": {"no_such_field": 1}},  # lerobot-train rejects it
+    }
+    plan_dict["models"] = models
+    plan_path = tmp_path / "plan.json"
+    plan_path.write_text(json.dumps(plan_dict))
+    out = tmp_path / "out"
+    assert main(["run", str(plan_path), "--output-dir", str(out), "--no-progress"]) == 0
+
+    runs = out / "runs" / "transfer_cube"
+    statuses = {m: json.loads((runs / m / "seed_0" / "status.json").read_text()) for m in models}
+    assert statuses["act"]["status"] == "done", statuses["act"]
+    assert statuses["meat"]["status"] == "done", statuses["meat"]
+    assert statuses["broken"]["status"] == "failed" and statuses["broken"]["failed_stage"] == "train"
+    assert (runs / "meat" / "seed_0" / "routing" / "table3.json").is_file()
+    assert json.loads((runs / "act" / "seed_0" / "eval_info.json").read_text())["per_task"]
+    results = json.loads((out / "results.json").read_text())
+    assert set(results["tasks"]["transfer_cube"]["table1"]) == {"act", "meat"}
+    assert "meat" in results["tasks"]["transfer_cube"]["table3"]
+    assert [d["model"] for d in results["tasks"]["transfer_cube"]["differences"]] == ["meat"]
+    assert [f["run"] for f in results["failed"]] == ["transfer_cube/broken/seed_0"]
+    assert "Table 1" in (out / "results.md").read_text()
+
+    # A second invocation: finished runs keep their status and logs untouched; the failed one is not retried.
+    logs = {m: (runs / m / "seed_0" / "train.stdout.log").stat().st_mtime_ns for m in ("act", "meat")}
+    capsys.readouterr()
+    argv = ["run", str(plan_path), "--output-dir", str(out), "--no-progress", "--skip-failed"]
+    assert main(argv) == 0
+    assert "3 runs: 2 done (3 skipped" in capsys.readouterr().out
+    for model in ("act", "meat"):
+        assert json.loads((runs / model / "seed_0" / "status.json").read_text()) == statuses[model]
+        assert (runs / model / "seed_0" / "train.stdout.log").stat().st_mtime_ns == logs[model]

@@ -1,0 +1,148 @@
+"""The command lines a plan's stages run."""
+
+from pathlib import Path
+
+import pytest
+
+from lerobot_meat.experiments.commands import (
+    bin_dir,
+    eval_command,
+    flag_value,
+    record_command,
+    routing_command,
+    run_commands,
+    train_command,
+)
+from lerobot_meat.experiments.plan import Run, load_plan, parse_plan
+from lerobot_meat.experiments.store import Layout
+
+PLANS = Path(__file__).resolve().parents[2] / "examples" / "plans"
+OUT = Layout(Path("/out"))
+
+
+def test_commands_use_the_same_eval_seed_and_the_run_seed(plan_dict):
+    plan_dict["seeds"] = [3, 4]
+    plan = parse_plan(plan_dict)
+    for run in plan.runs():
+        train = train_command(plan, OUT, run)
+        evaluation = eval_command(plan, OUT, run)
+        assert f"--seed={run.seed}" in train and "--seed=1000" in evaluation
+        assert "--env.cameras=[]" in evaluation and "--env.environment_state=true" in evaluation
+        assert "--policy.pretrained_backbone_weights=null" in train
+        assert ("routing" in run_commands(plan, OUT, run)) == (run.model == "meat")
+
+
+def test_the_cpu_plans_commands():
+    """The command lines of one committed plan, argument by argument: resumed plans depend on them."""
+    plan = load_plan(PLANS / "cpu_transfer_cube.yaml")
+    run = Run("transfer_cube", "dense_act", 2)
+    data = "--dataset.root=/out/data/transfer_cube"
+    checkpoint = "/out/runs/transfer_cube/dense_act/seed_2/train/checkpoints/last/pretrained_model"
+    assert record_command(plan, OUT, "transfer_cube") == [
+        str(bin_dir() / "lerobot-meat-scripted"),
+        "--task=transfer_cube",
+        "--root=/out/data/transfer_cube",
+        "--repo-id=local/transfer_cube",
+        "--num-episodes=50",
+        "--cameras=none",
+        "--image-height=480",
+        "--image-width=640",
+        "--seed=0",
+        "--overwrite",
+        "--environment-state",
+        "--no-shadows",
+    ]
+    assert train_command(plan, OUT, run)[1:] == [
+        "--policy.type=act",
+        "--policy.dim_model=128",
+        "--policy.n_heads=4",
+        "--policy.dim_feedforward=1536",
+        "--policy.n_encoder_layers=2",
+        "--policy.n_decoder_layers=2",
+        "--policy.n_vae_encoder_layers=2",
+        "--policy.chunk_size=50",
+        "--policy.n_action_steps=50",
+        "--policy.optimizer_lr=1e-4",
+        "--policy.pretrained_backbone_weights=null",
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+        "--dataset.repo_id=local/transfer_cube",
+        data,
+        "--output_dir=/out/runs/transfer_cube/dense_act/seed_2/train",
+        "--seed=2",
+        "--steps=2000",
+        "--save_freq=2000",
+        "--batch_size=16",
+        "--num_workers=0",
+        "--log_freq=100",
+        "--wandb.enable=false",
+    ]
+    assert eval_command(plan, OUT, run)[1:] == [
+        f"--policy.path={checkpoint}",
+        "--policy.device=cpu",
+        "--env.type=aloha_fast",
+        "--env.task=AlohaTransferCube-v0",
+        "--env.cameras=[]",
+        "--env.environment_state=true",
+        "--env.observation_height=480",
+        "--env.observation_width=640",
+        "--env.shadows=false",
+        "--env.visualization_height=240",
+        "--env.visualization_width=320",
+        "--eval.n_episodes=50",
+        "--eval.batch_size=10",
+        "--seed=100000",
+        "--output_dir=/out/runs/transfer_cube/dense_act/seed_2/eval",
+    ]
+    meat = Run("transfer_cube", "meat", 0)
+    assert routing_command(plan, OUT, meat)[1:] == [
+        "--policy.path=/out/runs/transfer_cube/meat/seed_0/train/checkpoints/last/pretrained_model",
+        "--source=dataset",
+        "--dataset.repo_id=local/transfer_cube",
+        data,
+        "--episodes=5",
+        "--device=cpu",
+        "--output-dir=/out/runs/transfer_cube/meat/seed_0/routing",
+        "--no-progress",
+    ]
+    assert list(run_commands(plan, OUT, run)) == ["train", "eval"]
+    assert list(run_commands(plan, OUT, meat)) == ["train", "eval", "routing"]
+
+
+def test_optional_settings_appear_only_when_set(plan_dict):
+    plan_dict["tasks"] = ["transfer_cube", "insertion"]
+    plan_dict["dataset"].update(only_success=True, shadows=True)
+    plan_dict["eval"].update(episode_length={"insertion": 500}, env_type="other_env", env_flags={"fps": 25})
+    plan_dict["train"]["flags"] = ["--policy.use_amp=true"]
+    plan_dict["routing"].pop("max_steps")
+    plan = parse_plan(plan_dict)
+    record = record_command(plan, OUT, "insertion")
+    assert "--only-success" in record and "--no-shadows" not in record and "--episode-length=60" in record
+    insertion, cube = Run("insertion", "meat", 0), Run("transfer_cube", "meat", 0)
+    assert "--env.episode_length=500" in eval_command(plan, OUT, insertion)
+    assert not any("episode_length" in arg for arg in eval_command(plan, OUT, cube))
+    # The observation flags are aloha_fast's; another env type gets only what the plan names.
+    assert not any(arg.startswith("--env.cameras") for arg in eval_command(plan, OUT, cube))
+    assert "--env.fps=25" in eval_command(plan, OUT, cube)
+    assert train_command(plan, OUT, cube)[-1] == "--policy.use_amp=true"
+    assert not any(arg.startswith("--max-steps") for arg in routing_command(plan, OUT, cube))
+
+
+def test_routing_is_left_out_when_disabled(plan_dict):
+    plan_dict["routing"]["enabled"] = False
+    plan = parse_plan(plan_dict)
+    assert "routing" not in run_commands(plan, OUT, Run("transfer_cube", "meat", 0))
+
+
+@pytest.mark.parametrize(
+    ("value", "text"),
+    [
+        (None, "null"),
+        (True, "true"),
+        (False, "false"),
+        (["top", "angle"], '["top", "angle"]'),
+        ("1e-4", "1e-4"),
+    ],
+)
+def test_flag_values_as_draccus_reads_them(value, text):
+    assert flag_value(value) == text

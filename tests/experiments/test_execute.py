@@ -1,0 +1,94 @@
+"""Executing a plan across several invocations: failures are recorded, finished runs never redone."""
+
+import json
+from pathlib import Path
+
+from lerobot_meat.experiments import aggregate_plan, dry_run, execute_plan, parse_plan
+from lerobot_meat.experiments.store import Layout
+
+
+def test_failed_recording_and_failed_run_do_not_stop_the_plan(tmp_path, plan_dict, fake_clis, quiet):
+    plan_dict.update(tasks=["transfer_cube", "insertion"])
+    plan_dict["models"]["broken"] = {"type": "act"}
+    plan = parse_plan(plan_dict)
+    fake = fake_clis(
+        fail={"--task=insertion": "RuntimeError: no episode was saved", "broken/seed_0/train": "bad"}
+    )
+    statuses = execute_plan(plan, tmp_path, executor=quiet(fake))
+    assert {k: v.status for k, v in statuses.items()} == {
+        "transfer_cube/act/seed_0": "done",
+        "transfer_cube/meat/seed_0": "done",
+        "transfer_cube/broken/seed_0": "failed",
+        "insertion/act/seed_0": "failed",
+        "insertion/meat/seed_0": "failed",
+        "insertion/broken/seed_0": "failed",
+    }
+    assert "no episode was saved" in statuses["insertion/meat/seed_0"].error
+    assert statuses["transfer_cube/broken/seed_0"].failed_stage == "train"
+    # The recorder is tried once per task and invocation, not once per run.
+    assert fake.names().count("lerobot-meat-scripted") == 2
+    assert parse_plan(json.loads((tmp_path / "plan.json").read_text())) == plan
+
+    results = aggregate_plan(plan, tmp_path, n_boot=200)
+    assert set(results.tasks["transfer_cube"].table1) == {"act", "meat"}
+    assert results.tasks["insertion"].table1 == {}
+    assert len(results.failed) == 4
+    assert results.tasks["transfer_cube"].table3["meat"].figures["effective_experts"].mean == 3.5
+
+    # A second invocation: finished runs are not touched, only failed ones are retried.
+    fake2 = fake_clis()
+    again = execute_plan(plan, tmp_path, executor=quiet(fake2))
+    assert again["transfer_cube/act/seed_0"].skipped
+    assert not any("transfer_cube/act/" in " ".join(c) for c in fake2.calls)
+    assert all(status.done for status in again.values())
+    fake3 = fake_clis()
+    execute_plan(plan, tmp_path, executor=quiet(fake3))
+    assert fake3.calls == []
+
+
+def test_failed_runs_are_not_retried_when_told_so(tmp_path, plan_dict, fake_clis, quiet):
+    plan = parse_plan(plan_dict)
+    execute_plan(plan, tmp_path, executor=quiet(fake_clis(fail={"--policy.type=act": "bad"})))
+    fake = fake_clis()
+    statuses = execute_plan(plan, tmp_path, retry_failed=False, executor=quiet(fake))
+    assert statuses["transfer_cube/act/seed_0"].skipped and not statuses["transfer_cube/act/seed_0"].done
+    assert fake.calls == []
+
+
+def test_a_failed_run_resumes_at_its_failed_stage(tmp_path, plan_dict, fake_clis, quiet):
+    plan = parse_plan(plan_dict)
+    execute_plan(plan, tmp_path, executor=quiet(fake_clis(fail={"lerobot-eval": "boom"})))
+    fake = fake_clis()
+    statuses = execute_plan(plan, tmp_path, executor=quiet(fake))
+    assert statuses["transfer_cube/meat/seed_0"].skipped_stages == ["train"]
+    # Resuming is the behaviour: the finished training is not run again.
+    assert fake.names() == ["lerobot-eval", "lerobot-eval", "lerobot-meat-routing"]
+
+
+def test_an_interrupted_training_is_started_afresh(tmp_path, plan_dict, fake_clis, quiet):
+    plan = parse_plan(plan_dict)
+    leftover = Layout(tmp_path).run_dir(parse_plan(plan_dict).runs()[0]) / "train" / "checkpoints"
+    leftover.mkdir(parents=True)  # a killed lerobot-train: an output dir without the last checkpoint
+    statuses = execute_plan(plan, tmp_path, executor=quiet(fake_clis()))
+    assert statuses["transfer_cube/act/seed_0"].done  # the fake train, like the real one, needs a fresh dir
+
+
+def test_only_selects_runs_by_glob(tmp_path, plan_dict, fake_clis, quiet):
+    plan_dict["seeds"] = [0, 1]
+    statuses = execute_plan(
+        parse_plan(plan_dict), tmp_path, only=["*/meat/seed_1"], executor=quiet(fake_clis())
+    )
+    assert list(statuses) == ["transfer_cube/meat/seed_1"]
+    assert not (tmp_path / "runs" / "transfer_cube" / "act").exists()
+
+
+def test_dry_run_writes_nothing(tmp_path, plan_dict):
+    lines: list[str] = []
+    plan = parse_plan(plan_dict)
+    dry_run(plan, Layout(tmp_path / "out"), plan.runs(), log=lines.append)
+    assert not (tmp_path / "out").exists()
+    assert sum("lerobot-train" in line for line in lines) == 2
+    assert (
+        lines[0].startswith("# dataset transfer_cube\n")
+        and Path(lines[0].split()[3]).name == "lerobot-meat-scripted"
+    )
