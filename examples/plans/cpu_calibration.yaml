@@ -1,12 +1,13 @@
-# Calibration for the CPU-scale plans (issue 6, step 3): cpu_transfer_cube's four models on scripted Transfer
-# Cube at twice the training budget of cpu_transfer_cube.yaml (4000 steps instead of 2000), its setting otherwise, to see whether
-# more steps lift ACT's Transfer success from the ~6% it reaches at 2000, and whether MEAT's difference to ACT
-# changes once the final stage is learned at all (and against the FLOP-matched dense ACT). ACT ran first
-# (seeds 0-1), MEAT and ACT seed 2 later, then the dense ACT, then MEAT with aux-free balancing. Seeds 3-4
-# were added later and run one at a time for every model (with --only). Seeds 5-6 were registered in the
-# seventh session, before running, for MEAT, ACT and the dense ACT only (docs/results.md says which finished;
-# MEAT aux-free seeds 5-6 are listed by the seed list but not part of that registration). Each run is started like this:
-#   .venv/bin/python -m lerobot_meat.experiment run examples/plans/cpu_calibration.yaml --only 'transfer_cube/act/seed_0'
+# Calibration for the CPU-scale plans: cpu_transfer_cube's four models on scripted Transfer Cube at twice
+# the training budget of cpu_transfer_cube.yaml (4000 steps instead of 2000), its setting otherwise, to see
+# whether more steps lift ACT's Transfer success from the ~6% it reaches at 2000, and whether MEAT's
+# difference to ACT changes once the final stage is learned at all (and against the FLOP-matched dense ACT).
+# ACT ran first (seeds 0-1), MEAT and ACT seed 2 later, then the dense ACT, then MEAT with aux-free
+# balancing. Seeds 3-4 were added later and run one at a time for every model (with --only). Seeds 5-6 were
+# registered on 2026-12-14, before running, for MEAT, ACT and the dense ACT only (docs/results.md says which
+# finished; MEAT aux-free seeds 5-6 are listed by the seed list but not part of that registration). Each run
+# is started like this:
+#   .venv/bin/python -m lerobot_meat.experiments run examples/plans/cpu_calibration.yaml --only 'transfer_cube/act/seed_0'
 # The plan records its own dataset (the same seeds 0..49, so the same layouts; trajectories recorded before the
 # lockstep runner differ slightly, docs/scripted_data.md). To compare on exactly cpu_transfer_cube's
 # demonstrations, link its dataset first:

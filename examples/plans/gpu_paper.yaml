@@ -1,5 +1,5 @@
 # GPU-scale plan with the paper's settings (Tables 9 and 11), ready for one CUDA GPU; NOT run yet.
-#   .venv/bin/python -m lerobot_meat.experiment run examples/plans/gpu_paper.yaml
+#   .venv/bin/python -m lerobot_meat.experiments run examples/plans/gpu_paper.yaml
 # Observation: one 480x640 top camera + robot state (no object pose), ResNet18 with ImageNet weights
 # (pretrained_backbone_weights left at its default, so the first run needs the torchvision weights cached
 # or Hub/Internet access). Transformer: dim 512, 8 heads, ff 3200, 4 encoder / 7 decoder / 4 VAE-encoder
