@@ -40,6 +40,12 @@ def install_moe_layers(model: ACT, config: MEATConfig) -> None:
     ACT computes its FFN inline as `linear2(dropout(activation(linear1(x))))`. The MoE block takes the
     `linear1` slot and the other three become identities, so ACT's layer forward is reused unchanged.
     With `n_shared_experts=1` ACT's original FFN (its weights and init) is kept as the shared expert.
+
+    That slot is why the state-dict keys read `model.decoder.layers.3.linear1.experts.1.linear1.weight`:
+    `layers.3.linear1` is the MoE block in ACT's FFN slot, `experts.1.linear1` the first linear layer of its
+    second routed expert; `...linear1.router.weight`, `...linear1.shared_expert.*` and
+    `...linear1.expert_bias` are the router, the shared expert and the aux-free bias. Checkpoints depend on
+    these names, so they stay as they are.
     """
     activation = get_activation_fn(config.feedforward_activation)
     stacks = _transformer_stacks(model)

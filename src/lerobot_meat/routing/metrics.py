@@ -16,8 +16,8 @@ from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
-# scikit-learn is imported inside the functions that use it: modeling_meat imports `balance_metrics` from
-# here, and importing sklearn would add about a second to every `import lerobot_meat` (lerobot-train start).
+# scikit-learn is imported inside the functions that use it, so that loading recorded routing or computing
+# the balance figures does not pay for it.
 
 EPS = 1e-12
 BALANCE_KEYS = ("normalized_entropy", "effective_experts", "kl_to_uniform", "cv", "gini")
