@@ -1,10 +1,11 @@
 # Two commands on a fresh machine: `make test` and `make demo`. Each builds .venv/ by itself.
+# `make test-lerobot-latest` runs the suite beside LeRobot 0.6 as well (CI runs both).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
 
-.PHONY: test test-fast lint demo
+.PHONY: test test-fast test-lerobot-latest lint demo
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -13,8 +14,8 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 lint: $(VENV)/.installed
-	$(BIN)/ruff check src tests examples
-	$(BIN)/ruff format --check src tests examples
+	$(BIN)/ruff check src tests examples benchmarks
+	$(BIN)/ruff format --check src tests examples benchmarks
 
 # Everything, the LeRobot CLI subprocess tests included (offline: no Hub, no ImageNet weights).
 test: lint
@@ -23,6 +24,11 @@ test: lint
 # Without the slow subprocess / simulation tests.
 test-fast: $(VENV)/.installed
 	HF_HUB_OFFLINE=1 $(BIN)/python -m pytest -q -m "not slow"
+
+# The whole suite again beside the newest LeRobot (0.6) on Python 3.13: a Debian 13 root filesystem built
+# and cached by .ci/lerobot_latest.sh (needs root; see docs/compatibility.md).
+test-lerobot-latest:
+	bash .ci/lerobot_latest.sh "$(CURDIR)"
 
 # Scripted demos -> lerobot-train MEAT -> lerobot-eval on aloha_fast -> stage-wise table (CPU, offline).
 demo: $(VENV)/.installed

@@ -20,12 +20,16 @@ def no_diffusion_policy(monkeypatch):
 
 
 def test_importing_the_benchmark_loads_no_simulator_and_no_diffusion_policy():
+    """Counted beyond what LeRobot's own ACT modules load (on 0.6 they import gymnasium and every policy)."""
     code = textwrap.dedent(
         f"""
         import sys
+        import lerobot.configs.policies, lerobot.policies.act.modeling_act
+        baseline = set(sys.modules)
         import lerobot_meat.bench, lerobot_meat.bench.cli
         unwanted = ("gymnasium", "mujoco", "dm_control", "gym_aloha", "{DIFFUSION_MODULE}")
-        print(sorted(name for name in unwanted if name in sys.modules) or "none")
+        added = set(sys.modules) - baseline
+        print(sorted(name for name in unwanted if name in added) or "none")
         """
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -7,6 +7,7 @@ import pytest
 from lerobot.envs.factory import make_env
 
 from lerobot_meat.envs.configs import AlohaFastEnv, register_gym_envs
+from lerobot_meat.tasks import TASKS
 
 register_gym_envs()  # lazy entry points: gym.make imports the simulator module
 
@@ -67,3 +68,23 @@ def test_env_config_maps_features_like_lerobots_aloha():
 def test_bad_env_config_is_rejected(overrides, field_name):
     with pytest.raises(ValueError, match=field_name):
         AlohaFastEnv(**overrides)
+
+
+@pytest.mark.slow
+def test_async_forkserver_workers_make_the_env_from_its_config_alone():
+    """LeRobot 0.6's lerobot-eval makes envs in forkserver workers, which import nothing beforehand: the
+    config (pickled with the env factory) must register its gym id there by itself."""
+    cfg = AlohaFastEnv(task="AlohaInsertion-v0", cameras=[], environment_state=True, episode_length=3)
+
+    def make_one():
+        return gym.make(cfg.gym_id, disable_env_checker=True, **cfg.gym_kwargs)
+
+    vec = gym.vector.AsyncVectorEnv([make_one, make_one], context="forkserver")
+    try:
+        observation, _ = vec.reset(seed=[0, 1])
+        assert observation["environment_state"].shape == (2, 14)
+        assert vec.get_attr("task") == ("insertion", "insertion")
+        assert vec.get_attr("task_description") == (TASKS["insertion"].instruction,) * 2
+        vec.step(observation["agent_pos"])
+    finally:
+        vec.close()

@@ -18,6 +18,7 @@ from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 from torch import Tensor
 
 from lerobot_meat.bench.settings import BenchmarkSettings
+from lerobot_meat.compat import DIFFUSION_DEFAULTS_OF_LEROBOT_0_4
 from lerobot_meat.configuration_meat import MEATConfig
 from lerobot_meat.modeling_meat import MEATPolicy
 
@@ -91,7 +92,9 @@ def build_policy(name: str, settings: BenchmarkSettings) -> PreTrainedPolicy:
         policy = ACTPolicy(ACTConfig(**{**act_common, "dim_feedforward": dense_feedforward_dim(settings)}))
     elif name == "diffusion":
         diffusion_config, diffusion_policy = diffusion_classes()
-        policy = diffusion_policy(diffusion_config(**common, **settings.diffusion_overrides))
+        # The same Diffusion Policy on LeRobot 0.4 and 0.6, whose defaults differ (see lerobot_meat.compat).
+        values = {**DIFFUSION_DEFAULTS_OF_LEROBOT_0_4, **common, **settings.diffusion_overrides}
+        policy = diffusion_policy(diffusion_config(**values))
     else:
         raise ValueError(f"unknown model {name!r}")
     return policy.to(settings.device).eval()

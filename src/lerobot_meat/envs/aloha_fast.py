@@ -73,6 +73,8 @@ class FastAlohaEnv(AlohaEnv):
         visualization_width: int = 640,
     ):
         self.cameras = tuple(cameras)
+        # LeRobot 0.6's env check reads `task` (set by AlohaEnv) and `task_description` from every env.
+        self.task_description = get_task(task).instruction
         self.with_environment_state = environment_state
         self.shadows = shadows
         super().__init__(

@@ -1,0 +1,256 @@
+#!/usr/bin/env bash
+# The project's whole test suite (slow tests included) against the newest LeRobot 0.6.x on Python 3.13.
+#
+# LeRobot 0.5+ needs Python >= 3.12; this Debian 12 machine has 3.11. So this script builds (once) a
+# Debian trixie chroot (Python 3.13) with a venv holding lerobot 0.6.x + the ALOHA simulation stack,
+# then copies the checkout under test into it and runs pytest there with that venv.
+#
+# Usage (as root):   .ci/lerobot_latest.sh [REPO_CHECKOUT]     (default: the repository this script is in)
+# Environment:
+#   LEROBOT_LATEST_ROOT   the chroot (default /var/cache/lerobot-meat/trixie); must lie outside the checkout
+#   LEROBOT_LATEST_REBUILD=1   rebuild the chroot even if it is complete
+#   DEBIAN_MIRROR         debootstrap's mirror (default Debian's)
+#   PYTEST_ARGS           extra pytest arguments (default none: the whole suite)
+#
+# Re-running is safe: stale mounts under the root are unmounted first; a root without the completion
+# marker (an interrupted build) is removed and rebuilt from scratch; a complete one is reused and only
+# the test step runs. Exits with pytest's status.
+set -euo pipefail
+{ # one compound command: bash parses all of it first, so editing this file mid-run cannot break the run
+
+START=$SECONDS
+log() { printf '[lerobot-latest %5ds] %s\n' "$((SECONDS - START))" "$*"; }
+die() { log "ERROR: $*" >&2; exit 2; }
+
+[[ $(id -u) -eq 0 ]] || die "needs root (debootstrap, chroot, mount)"
+
+SCRIPT_REPO=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)
+REPO=$(cd "${1:-$SCRIPT_REPO}" && pwd -P)
+[[ -f $REPO/pyproject.toml ]] || die "$REPO has no pyproject.toml: not the plugin's checkout"
+ROOT=$(realpath -m "${LEROBOT_LATEST_ROOT:-/var/cache/lerobot-meat/trixie}")
+[[ $ROOT != / && $ROOT == /*/* ]] || die "refusing LEROBOT_LATEST_ROOT=$ROOT"
+for r in "$REPO" "$SCRIPT_REPO"; do
+    case "$ROOT/" in "$r"/*) die "LEROBOT_LATEST_ROOT ($ROOT) must not lie inside the checkout $r" ;; esac
+done
+MIRROR=${DEBIAN_MIRROR:-http://deb.debian.org/debian}
+MARKER=$ROOT/.lerobot-meat-complete
+OWNED=$ROOT/.lerobot-meat-owned  # written before debootstrap: only a directory with it is ever removed
+VENV=/opt/lerobot-venv           # inside the chroot
+WORK=/work/lerobot_policy_meat   # inside the chroot: the copy of the checkout under test
+
+# ---- what the chroot holds (its hash is in the marker: changing any of this rebuilds the chroot) ------------
+APT_PACKAGES=(
+    python3 python3-venv python3-dev gcc g++ ca-certificates git
+    libegl1 libgl1 libgles2 libglib2.0-0
+    # MuJoCo's MUJOCO_GL=egl on a CPU: glvnd's libEGL needs Mesa's EGL vendor library and its software
+    # (llvmpipe) driver; without --install-recommends neither comes with libegl1.
+    libegl-mesa0 libgl1-mesa-dri
+)
+# 0.6.1 has these extras (and `evaluation` = PyAV for lerobot-eval); `aloha` is left out: see below.
+LEROBOT_SPEC='lerobot[training,core_scripts,dataset,evaluation,diffusion]>=0.6,<0.7'
+# dm-control 1.0.41 declares `labmaze`, which has no Python 3.13 wheel and does not build from source. labmaze is
+# only imported by dm_control.locomotion (maze arenas); gym-aloha uses dm_control.mujoco, dm_control.rl.control
+# and dm_control.suite, which never import it (checked below: `import labmaze` fails, the ALOHA tasks still
+# step and render). So gym-aloha and dm-control are installed with --no-deps and their other runtime
+# dependencies by name (gym-aloha's declared deps are dm-control, gymnasium, imageio[ffmpeg] and mujoco).
+SIM_NO_DEPS=(gym-aloha==0.1.5 dm-control==1.0.41)
+SIM_DEPS=(
+    mujoco==3.8.1 protobuf absl-py dm-env dm-tree glfw lxml pyopengl pyparsing scipy requests tqdm
+    setuptools 'imageio[ffmpeg]' gymnasium
+)
+# The plugin's own runtime dependencies besides lerobot[aloha] (pyproject pins lerobot<0.5, hence --no-deps),
+# plus the dev tools the suite uses.
+PLUGIN_DEPS=(matplotlib scikit-learn tqdm psutil pyyaml scipy pytest ruff)
+SPEC_HASH=$(printf '%s\n' 1 "${APT_PACKAGES[@]}" "$LEROBOT_SPEC" "${SIM_NO_DEPS[@]}" "${SIM_DEPS[@]}" \
+    "${PLUGIN_DEPS[@]}" | sha256sum | cut -c1-16)
+
+# ---- mounts --------------------------------------------------------------------------------------------------
+unmount_all() {  # everything mounted at or below $ROOT, deepest first
+    local m
+    awk -v r="$ROOT" '$5 == r || index($5, r "/") == 1 { print $5 }' /proc/self/mountinfo | sort -r |
+        while read -r m; do
+            umount "$m" 2>/dev/null || umount -l "$m" || log "WARNING: could not unmount $m"
+        done
+}
+bind() {  # bind <host path> <path inside the chroot>
+    mkdir -p "$ROOT$2"
+    mountpoint -q "$ROOT$2" || mount --bind "$1" "$ROOT$2"
+}
+mount_all() {
+    bind /proc /proc
+    bind /dev /dev                 # not recursive: /dev/pts and /dev/shm are bound on their own
+    bind /dev/pts /dev/pts
+    bind /dev/shm /dev/shm         # torch multiprocessing / torchrun's gloo use POSIX shared memory
+    if ! mountpoint -q "$ROOT/sys"; then  # read-only: lscpu (joblib/loky's core count) reads it
+        bind /sys /sys
+        mount -o remount,bind,ro "$ROOT/sys"
+    fi
+}
+cleanup() {
+    local rc=$?
+    unmount_all
+    exit "$rc"
+}
+
+# Run a command in the chroot with a clean environment: none of the host's pip settings (its find-links and
+# its /etc/xdg/pip torch cap are for Python 3.11 and this machine's disk) leak in.
+in_chroot() {
+    local pass=()
+    local v
+    for v in OPENBLAS_CORETYPE OPENBLAS_L2_SIZE CI TERM; do [[ -n ${!v:-} ]] && pass+=("$v=${!v}"); done
+    chroot "$ROOT" /usr/bin/env -i HOME=/root LANG=C.UTF-8 LC_ALL=C.UTF-8 \
+        PATH="$VENV/bin:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin" \
+        DEBIAN_FRONTEND=noninteractive PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_DEFAULT_TIMEOUT=180 \
+        SSL_CERT_FILE=/etc/ssl/certs/ca-certificates.crt REQUESTS_CA_BUNDLE=/etc/ssl/certs/ca-certificates.crt \
+        ${pass[@]+"${pass[@]}"} "$@"
+}
+copy_host_config() {  # DNS, hosts, and this machine's CA bundle (its registry access goes through it)
+    cp -L /etc/resolv.conf "$ROOT/etc/resolv.conf"
+    cp -L /etc/hosts "$ROOT/etc/hosts"
+    mkdir -p "$ROOT/etc/ssl/certs"
+    cp -L /etc/ssl/certs/ca-certificates.crt "$ROOT/etc/ssl/certs/ca-certificates.crt"
+}
+
+mkdir -p "$(dirname "$ROOT")"
+exec 9>"$ROOT.lock"
+flock -n 9 || die "another run holds $ROOT.lock"
+trap cleanup EXIT
+trap 'exit 130' INT
+trap 'exit 143' TERM
+unmount_all  # stale mounts of an interrupted run
+
+log "repository under test: $REPO ($(git -C "$REPO" rev-parse --short HEAD 2>/dev/null || echo 'not git'))"
+log "chroot: $ROOT"
+
+# ---- build (or reuse) ----------------------------------------------------------------------------------------
+if [[ -f $MARKER && ${LEROBOT_LATEST_REBUILD:-0} != 1 ]] && grep -qx "spec=$SPEC_HASH" "$MARKER"; then
+    log "reusing the complete chroot (built $(sed -n 's/^built=//p' "$MARKER"))"
+    sed 's/^/    /' "$MARKER"
+    copy_host_config
+    mount_all
+else
+    if [[ -e $ROOT ]]; then
+        [[ -f $OWNED || -z $(ls -A "$ROOT") ]] ||
+            die "$ROOT exists but was not made by this script (no $(basename "$OWNED")): not removing it"
+        log "removing the incomplete or outdated chroot"
+        rm -rf --one-file-system "$ROOT"
+    fi
+    declare -A PHASE
+    if ! command -v debootstrap >/dev/null; then
+        log "installing debootstrap on the host"
+        apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq debootstrap >/dev/null
+    fi
+
+    t=$SECONDS
+    mkdir -p "$ROOT"
+    touch "$OWNED"
+    log "debootstrap --variant=minbase trixie (mirror $MIRROR)"
+    debootstrap --variant=minbase trixie "$ROOT" "$MIRROR" >"$ROOT.debootstrap.log" 2>&1 ||
+        { tail -20 "$ROOT.debootstrap.log"; die "debootstrap failed (log: $ROOT.debootstrap.log)"; }
+    PHASE[debootstrap]=$((SECONDS - t))
+    log "debootstrap done in ${PHASE[debootstrap]}s"
+
+    t=$SECONDS
+    copy_host_config
+    mount_all
+    log "apt-get install ${APT_PACKAGES[*]}"
+    in_chroot apt-get update -qq
+    in_chroot apt-get install -y -qq --no-install-recommends "${APT_PACKAGES[@]}" >/dev/null
+    in_chroot apt-get clean
+    copy_host_config  # the ca-certificates package rewrote the bundle
+    # pip in the chroot trusts this machine's CA bundle (as the host's pip config does), nothing else of it.
+    printf '[global]\ncert = /etc/ssl/certs/ca-certificates.crt\ntimeout = 180\n' >"$ROOT/etc/pip.conf"
+    PHASE[apt]=$((SECONDS - t))
+    log "apt done in ${PHASE[apt]}s ($(in_chroot python3 --version))"
+
+    pip() { in_chroot "$VENV/bin/python" -m pip "$@"; }
+    t=$SECONDS
+    log "venv $VENV; pip install $LEROBOT_SPEC (torch comes as PyPI's CUDA build: several GB)"
+    in_chroot python3 -m venv "$VENV"
+    pip install -q --upgrade pip 'setuptools>=77' wheel
+    pip install -q "$LEROBOT_SPEC"
+    PHASE[pip_lerobot]=$((SECONDS - t))
+    log "lerobot + torch installed in ${PHASE[pip_lerobot]}s"
+
+    t=$SECONDS
+    log "pip install --no-deps ${SIM_NO_DEPS[*]}; then ${SIM_DEPS[*]}"
+    pip install -q --no-deps "${SIM_NO_DEPS[@]}"
+    pip install -q "${SIM_DEPS[@]}"
+    log "pip install ${PLUGIN_DEPS[*]}"
+    pip install -q "${PLUGIN_DEPS[@]}"
+    PHASE[pip_sim_and_plugin_deps]=$((SECONDS - t))
+    log "simulation stack and plugin deps installed in ${PHASE[pip_sim_and_plugin_deps]}s"
+    log "pip check (dm-control's missing labmaze is expected):"
+    pip check | sed 's/^/    /' || true
+
+    t=$SECONDS
+    log "smoke check: lerobot.datasets, no labmaze, gym-aloha steps and renders with MUJOCO_GL=egl"
+    in_chroot env MUJOCO_GL=egl "$VENV/bin/python" - <<'EOF'
+import importlib.util
+
+import gymnasium as gym
+import gym_aloha  # noqa: F401
+import lerobot.datasets.lerobot_dataset  # noqa: F401  (needs lerobot[dataset])
+import numpy as np
+
+assert importlib.util.find_spec("labmaze") is None, "labmaze is installed after all"
+for task in ("gym_aloha/AlohaInsertion-v0", "gym_aloha/AlohaTransferCube-v0"):
+    env = gym.make(task, obs_type="pixels_agent_pos")
+    obs, _ = env.reset(seed=0)
+    obs, *_ = env.step(env.action_space.sample())
+    top = obs["pixels"]["top"]
+    assert top.shape == (480, 640, 3) and top.std() > 0, (top.shape, top.std())
+    env.close()
+print("    ALOHA tasks step and render without labmaze")
+EOF
+    PHASE[smoke]=$((SECONDS - t))
+
+    versions=$(in_chroot "$VENV/bin/python" - <<'EOF'
+import platform
+from importlib.metadata import version
+
+print("python=" + platform.python_version())
+for name in ("lerobot", "torch", "torchvision", "gymnasium", "draccus", "numpy", "mujoco", "dm-control",
+             "gym-aloha", "datasets", "huggingface-hub", "diffusers", "safetensors"):
+    try:
+        print(f"{name}={version(name)}")
+    except Exception:
+        print(f"{name}=absent")
+EOF
+)
+    size=$(du -sh --one-file-system "$ROOT" | cut -f1)
+    {
+        echo "spec=$SPEC_HASH"
+        echo "built=$(date -u +%Y-%m-%dT%H:%M:%SZ)"
+        for k in debootstrap apt pip_lerobot pip_sim_and_plugin_deps smoke; do echo "seconds_$k=${PHASE[$k]}"; done
+        echo "size=$size"
+        echo "$versions"
+    } >"$MARKER.tmp"
+    mv "$MARKER.tmp" "$MARKER"  # written last: only a complete build has it
+    log "chroot complete ($size):"
+    sed 's/^/    /' "$MARKER"
+fi
+
+# ---- test ----------------------------------------------------------------------------------------------------
+t=$SECONDS
+log "copying $REPO into the chroot at $WORK (without .venv/ and caches)"
+rm -rf --one-file-system "$ROOT$WORK" "$ROOT/tmp/pytest-of-root"  # the last run's tmp dirs stay until the next run
+mkdir -p "$ROOT$WORK"
+tar -C "$REPO" --exclude=./.venv --exclude='__pycache__' --exclude=.pytest_cache --exclude=.ruff_cache \
+    --exclude='*.egg-info' --exclude=./outputs --exclude=./build --exclude=./dist -cf - . | tar -C "$ROOT$WORK" -xf -
+# --no-deps: older commits pin lerobot<0.5 for every Python (pip would then try to put 0.4.4 on 3.13), and
+# the `aloha` extra pulls labmaze; the venv already holds what the plugin needs. `pip check` says what the
+# checkout's own metadata asks for beyond that (informational).
+log "pip install --no-deps -e . ; pip check for lerobot-policy-meat:"
+in_chroot sh -c "cd $WORK && $VENV/bin/python -m pip install -q --no-deps --no-build-isolation -e ."
+check=$(in_chroot "$VENV/bin/python" -m pip check || true)
+grep -i 'policy.meat' <<<"$check" | sed 's/^/    /' || echo "    (nothing missing)"
+log "HF_HUB_OFFLINE=1 MUJOCO_GL=egl python -m pytest -q ${PYTEST_ARGS:-}"
+set +e
+# shellcheck disable=SC2086  # PYTEST_ARGS is split on purpose
+in_chroot sh -c "cd $WORK && HF_HUB_OFFLINE=1 MUJOCO_GL=egl exec $VENV/bin/python -m pytest -q ${PYTEST_ARGS:-}"
+rc=$?
+set -e
+log "pytest exited $rc after $((SECONDS - t))s (tests of $(git -C "$REPO" rev-parse --short HEAD 2>/dev/null || echo '?'))"
+exit "$rc"
+}
