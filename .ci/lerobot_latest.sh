@@ -58,8 +58,8 @@ SIM_DEPS=(
     mujoco==3.8.1 protobuf absl-py dm-env dm-tree glfw lxml pyopengl pyparsing scipy requests tqdm
     setuptools 'imageio[ffmpeg]' gymnasium
 )
-# The plugin's own runtime dependencies besides lerobot[aloha] (pyproject pins lerobot<0.5, hence --no-deps),
-# plus the dev tools the suite uses.
+# The plugin's own runtime dependencies and the dev tools the suite uses (pip resolves the plugin's declared
+# dependencies again when it installs the checkout below; these make the cached venv hold them already).
 PLUGIN_DEPS=(matplotlib scikit-learn tqdm psutil pyyaml scipy pytest ruff)
 SPEC_HASH=$(printf '%s\n' 1 "${APT_PACKAGES[@]}" "$LEROBOT_SPEC" "${SIM_NO_DEPS[@]}" "${SIM_DEPS[@]}" \
     "${PLUGIN_DEPS[@]}" | sha256sum | cut -c1-16)
@@ -238,13 +238,15 @@ rm -rf --one-file-system "$ROOT$WORK" "$ROOT/tmp/pytest-of-root"  # the last run
 mkdir -p "$ROOT$WORK"
 tar -C "$REPO" --exclude=./.venv --exclude='__pycache__' --exclude=.pytest_cache --exclude=.ruff_cache \
     --exclude='*.egg-info' --exclude=./outputs --exclude=./build --exclude=./dist -cf - . | tar -C "$ROOT$WORK" -xf -
-# --no-deps: older commits pin lerobot<0.5 for every Python (pip would then try to put 0.4.4 on 3.13), and
-# the `aloha` extra pulls labmaze; the venv already holds what the plugin needs. `pip check` says what the
-# checkout's own metadata asks for beyond that (informational).
-log "pip install --no-deps -e . ; pip check for lerobot-policy-meat:"
-in_chroot sh -c "cd $WORK && $VENV/bin/python -m pip install -q --no-deps --no-build-isolation -e ."
+# As a user on 0.6 installs it: with its declared dependencies resolved against the LeRobot 0.6 already
+# there (a wrong declaration fails here), without the `aloha` extra (labmaze; installed above by hand).
+log "pip install -e . (dependencies resolved); pip check for lerobot-policy-meat:"
+in_chroot sh -c "cd $WORK && $VENV/bin/python -m pip install -q --no-build-isolation -e ."
 check=$(in_chroot "$VENV/bin/python" -m pip check || true)
-grep -i 'policy.meat' <<<"$check" | sed 's/^/    /' || echo "    (nothing missing)"
+if grep -i 'policy.meat' <<<"$check" | sed 's/^/    /'; then
+    die "the plugin's declared dependencies are not met beside LeRobot 0.6"
+fi
+echo "    (nothing missing)"
 log "HF_HUB_OFFLINE=1 MUJOCO_GL=egl python -m pytest -q ${PYTEST_ARGS:-}"
 set +e
 # shellcheck disable=SC2086  # PYTEST_ARGS is split on purpose

@@ -13,7 +13,7 @@ EVAL_EPISODES=${EVAL_EPISODES:-20}
 export HF_HUB_OFFLINE=1 MUJOCO_GL=${MUJOCO_GL:-egl}
 
 echo "== 1/4 recording $EPISODES scripted Transfer Cube episodes"
-"$BIN/lerobot-meat-scripted" --task transfer_cube --num-episodes "$EPISODES" --root "$OUT/data" \
+"$BIN/lerobot-meat-scripted" --task transfer_cube --dataset.num_episodes "$EPISODES" --dataset.root "$OUT/data" \
     --cameras none --environment-state --overwrite
 
 echo "== 2/4 training MEAT for $STEPS steps with lerobot-train"

@@ -39,7 +39,10 @@ def test_the_policy_core_imports_nothing_else_of_the_package():
     for name in sorted(CORE):
         tree = ast.parse((PACKAGE / f"{name}.py").read_text())
         for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("lerobot_meat"):
+            if isinstance(node, ast.ImportFrom) and node.level > 0:  # `from . import x`, `from .x import y`
+                module = (node.module or node.names[0].name).split(".")[0]
+                assert node.level == 1 and module in CORE, f"{name}.py imports .{module}, not the core"
+            elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("lerobot_meat"):
                 module = node.module.removeprefix("lerobot_meat").lstrip(".")
                 assert module in CORE, f"{name}.py imports lerobot_meat.{module}, which is not the core"
             if isinstance(node, ast.Import):
@@ -67,6 +70,7 @@ def test_plugin_import_and_a_policy_load_no_simulator_and_no_lab_module():
             n_vae_encoder_layers=1, chunk_size=4, n_action_steps=4, pretrained_backbone_weights=None,
         )
         MEATPolicy(config)
+        from lerobot_meat import *  # noqa: F403 - the re-exported names must stay light too
         print(json.dumps(sorted(set(sys.modules) - baseline)))
         """
     )

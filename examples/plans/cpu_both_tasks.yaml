@@ -31,8 +31,7 @@ eval:
                             # from the dataset's seeds 0..49 so evaluation episodes are unseen layouts
   env_type: aloha_fast
   episode_length: {transfer_cube: 400, insertion: 500}   # paper Table 9
-  env_flags:
-    shadows: false
+  env_flags:                # the harness passes the dataset's observation (shadows included)
     visualization_height: 240
     visualization_width: 320
 routing:

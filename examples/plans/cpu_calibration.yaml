@@ -37,8 +37,7 @@ eval:
   batch_size: 10
   seed: 100000
   env_type: aloha_fast
-  env_flags:
-    shadows: false
+  env_flags:                # the harness passes the dataset's observation (shadows included)
     visualization_height: 240
     visualization_width: 320
 routing:

@@ -27,8 +27,7 @@ eval:
   seed: 100000              # lerobot-eval --seed, the same for every model and training seed, and far
                             # from the dataset's seeds 0..49 so evaluation episodes are unseen layouts
   env_type: aloha_fast
-  env_flags:
-    shadows: false
+  env_flags:                # the harness passes the dataset's observation (shadows included)
     visualization_height: 240
     visualization_width: 320
 routing:

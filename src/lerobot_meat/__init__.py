@@ -3,8 +3,9 @@
 The policy core (`configuration_meat`, `modeling_meat`, `processor_meat`, `moe`, `routing_health`) needs only
 torch and LeRobot and imports nothing else of this package. The lab around it lives in subpackages: `envs`
 (env configs and simulators), `datasets` (scripted demonstrations), `evaluation` (stage-wise success),
-`routing` (routing statistics), `experiments` (plans and runs), `bench` (speed and cost). Its names below are
-imported on first use, so importing the policy loads no simulator.
+`routing` (routing statistics), `experiments` (plans and runs), `bench` (speed and cost). The light lab names
+below (task registry, observation spec, env config) are imported on first use; simulators are imported from
+their own modules (`lerobot_meat.envs.aloha_fast`), so `from lerobot_meat import *` loads none.
 """
 
 from importlib import import_module
@@ -18,7 +19,6 @@ from lerobot_meat.processor_meat import make_meat_pre_post_processors
 # Lab names re-exported lazily: name -> the module that defines it.
 _LAZY_NAMES = {
     "AlohaFastEnv": "lerobot_meat.envs.configs",
-    "FastAlohaEnv": "lerobot_meat.envs.aloha_fast",
     "ObservationSpec": "lerobot_meat.observation",
     "TASKS": "lerobot_meat.tasks",
     "TaskSpec": "lerobot_meat.tasks",
@@ -37,7 +37,6 @@ def __dir__() -> list[str]:
 
 __all__ = [
     "AlohaFastEnv",
-    "FastAlohaEnv",
     "FeedForward",
     "MEATConfig",
     "MEATPolicy",

@@ -1,5 +1,8 @@
 """The aloha_fast env: same frames and success semantics as gym-aloha, through LeRobot's env factory."""
 
+import subprocess
+import sys
+
 import gym_aloha  # noqa: F401  (registers gym-aloha's own envs)
 import gymnasium as gym
 import numpy as np
@@ -45,13 +48,7 @@ def test_renders_only_the_requested_cameras_at_the_requested_size():
     assert env.observation_space.contains(observation)
 
 
-def test_env_config_maps_features_like_lerobots_aloha():
-    cfg = AlohaFastEnv(task="AlohaTransferCube-v0", cameras=["top", "angle"], environment_state=True)
-    assert cfg.type == "aloha_fast" and cfg.gym_id == "lerobot_meat/AlohaTransferCube-v0"
-    assert cfg.features_map["pixels/top"] == "observation.images.top"
-    assert cfg.features_map["agent_pos"] == "observation.state"
-    assert cfg.features_map["environment_state"] == "observation.environment_state"
-    assert cfg.features["pixels/angle"].shape == (480, 640, 3)
+def test_lerobots_env_factory_makes_it_from_its_config():
     envs = make_env(AlohaFastEnv(task="AlohaTransferCube-v0", cameras=[], environment_state=True,
                                  episode_length=3))  # fmt: skip
     vec = envs["aloha_fast"][0]
@@ -60,14 +57,14 @@ def test_env_config_maps_features_like_lerobots_aloha():
     vec.close()
 
 
-@pytest.mark.parametrize(
-    "overrides, field_name",
-    [({"task": "AlohaStack-v0"}, "env.task"), ({"cameras": ["wrist"]}, "env.cameras"),
-     ({"cameras": []}, "env.cameras"), ({"observation_height": 0}, "env.observation_height")],
-)  # fmt: skip
-def test_bad_env_config_is_rejected(overrides, field_name):
-    with pytest.raises(ValueError, match=field_name):
-        AlohaFastEnv(**overrides)
+def test_a_missing_simulator_is_one_error_that_names_the_extra():
+    code = (
+        "import sys; sys.modules['dm_control'] = None\n"
+        "try:\n    import lerobot_meat.envs.aloha_fast\n"
+        "except ImportError as error:\n    print(error)"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "'dm_control'" in result.stdout and 'pip install -e ".[aloha]"' in result.stdout, result.stdout
 
 
 @pytest.mark.slow

@@ -41,7 +41,7 @@ class FakeCLIs:
         args = dict(arg.lstrip("-").split("=", 1) for arg in cmd[1:] if "=" in arg)
         name = Path(cmd[0]).name
         if name == "lerobot-meat-scripted":
-            root = Path(args["root"])
+            root = Path(args["dataset.root"])
             root.mkdir(parents=True, exist_ok=True)  # --overwrite
             summary = {
                 "task": args["task"],

@@ -41,9 +41,9 @@ def test_the_cpu_plans_commands():
     assert record_command(plan, OUT, "transfer_cube") == [
         str(bin_dir() / "lerobot-meat-scripted"),
         "--task=transfer_cube",
-        "--root=/out/data/transfer_cube",
-        "--repo-id=local/transfer_cube",
-        "--num-episodes=50",
+        "--dataset.root=/out/data/transfer_cube",
+        "--dataset.repo_id=local/transfer_cube",
+        "--dataset.num_episodes=50",
         "--cameras=none",
         "--image-height=480",
         "--image-width=640",

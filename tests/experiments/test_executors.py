@@ -107,7 +107,11 @@ def test_local_executor_records_each_tasks_dataset_once_before_its_runs(tmp_path
     assert names.count("lerobot-meat-scripted") == 2
     for task in ("transfer_cube", "insertion"):
         record = next(i for i, cmd in enumerate(fake.calls) if f"--task={task}" in cmd)
-        first_train = next(i for i, cmd in enumerate(fake.calls) if f"--dataset.repo_id=local/{task}" in cmd)
+        first_train = next(
+            i
+            for i, cmd in enumerate(fake.calls)
+            if Path(cmd[0]).name == "lerobot-train" and f"--dataset.repo_id=local/{task}" in cmd
+        )
         assert record < first_train  # a run never starts before its dataset exists
     assert sum(line.startswith("dataset ") for line in lines) == 2
 

@@ -170,6 +170,11 @@ def test_runs_are_task_major_and_selected_by_glob(plan_dict):
             "'eval.episode_length.transfer_cube'",
         ),
         (lambda p: p["eval"].update(env_flags={"cameras": ["top"]}), "'eval.env_flags'"),
+        (lambda p: p["eval"].update(env_flags={"shadows": True}), "'eval.env_flags'"),  # dataset.shadows
+        (
+            lambda p: p["eval"].update(episode_length={"transfer_cube": "x"}),
+            "'eval.episode_length.transfer_cube'",
+        ),
         (lambda p: p["eval"].update(env_flags={"a": {"b": 1}}), "'eval.env_flags.a'"),
         (lambda p: p["dataset"].update(only_success="yes"), "'dataset.only_success' must be true or false"),
         (lambda p: p["routing"].update(max_steps=None, episodes=0), "'routing.episodes'"),

@@ -38,8 +38,9 @@ def diffusion_classes() -> tuple[type, type]:
     except ImportError as error:
         raise DiffusionUnavailableError(
             f"benchmarking the diffusion model needs LeRobot's Diffusion Policy, which does not import here "
-            f"({error}). Install LeRobot's diffusion extra ({DIFFUSION_INSTALL}), or leave the model out "
-            "with --models meat act dense_act."
+            f'({error}). Install this package\'s `bench` extra (pip install -e ".[bench]" in a checkout), '
+            f"which is LeRobot's diffusion extra ({DIFFUSION_INSTALL}), or leave the model out with "
+            "--models meat act dense_act."
         ) from error
     return DiffusionConfig, DiffusionPolicy
 

@@ -12,15 +12,20 @@ Observations use gym-aloha's `pixels_agent_pos` layout (`pixels/<camera>`, `agen
 import collections
 
 import numpy as np
-from dm_control import mujoco
-from dm_control.rl import control
-from gym_aloha.constants import ASSETS_DIR, DT
-from gym_aloha.env import AlohaEnv
-from gym_aloha.tasks.sim import InsertionTask, TransferCubeTask
 from gymnasium import spaces
 
 from lerobot_meat.envs.configs import register_gym_envs
+from lerobot_meat.extras import missing_extra
 from lerobot_meat.tasks import get_task
+
+try:
+    from dm_control import mujoco
+    from dm_control.rl import control
+    from gym_aloha.constants import ASSETS_DIR, DT
+    from gym_aloha.env import AlohaEnv
+    from gym_aloha.tasks.sim import InsertionTask, TransferCubeTask
+except ImportError as error:
+    raise missing_extra("aloha", error) from error
 
 
 class _SelectiveRendering:
@@ -151,5 +156,5 @@ class FastAlohaEnv(AlohaEnv):
         )
 
 
-# `gym.make("lerobot_meat/...")` after importing this module works as it did before the configs moved out.
+# Importing this module makes `gym.make("lerobot_meat/<gym id>")` work without going through a config.
 register_gym_envs()

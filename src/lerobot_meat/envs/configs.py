@@ -15,22 +15,24 @@ from lerobot_meat.observation import ObservationSpec
 from lerobot_meat.tasks import TASKS, task_for_gym_id
 
 GYM_NAMESPACE = "lerobot_meat"
+# env type -> the simulator class gymnasium imports when one of its envs is made. A new env is one entry here,
+# one config class below and one simulator module.
+ENTRY_POINTS = {"aloha_fast": "lerobot_meat.envs.aloha_fast:FastAlohaEnv"}
 
 
 def register_gym_envs() -> None:
-    """Register every task's `lerobot_meat/<gym id>` with its simulator module as a lazy entry point.
+    """Register `lerobot_meat/<gym id>` for every task whose env type is in `ENTRY_POINTS`, lazily.
 
     The entry point is a string, so registering imports no simulator; gymnasium imports the module on make.
     """
-    import gymnasium as gym  # noqa: PLC0415 - only when an env is about to be made
+    import gymnasium as gym  # noqa: PLC0415 - LeRobot 0.4's env configs do not import it: only on first use
 
-    entry_points = {"aloha_fast": "lerobot_meat.envs.aloha_fast:FastAlohaEnv"}
     for spec in TASKS.values():
         full_id = f"{GYM_NAMESPACE}/{spec.gym_id}"
-        if full_id not in gym.registry:
+        if spec.env_type in ENTRY_POINTS and full_id not in gym.registry:
             gym.register(
                 full_id,
-                entry_point=entry_points[spec.env_type],
+                entry_point=ENTRY_POINTS[spec.env_type],
                 kwargs={"task": spec.name},
                 nondeterministic=True,
             )
@@ -52,14 +54,14 @@ class AlohaFastEnv(EnvConfig):
         visualization_height / visualization_width: Size of the eval video frames (top camera).
     """
 
-    task: str | None = "AlohaTransferCube-v0"
-    fps: int = 50
-    episode_length: int = 400
-    cameras: list[str] = field(default_factory=lambda: ["top"])
-    observation_height: int = 480
-    observation_width: int = 640
-    environment_state: bool = False
-    shadows: bool = True
+    task: str | None = TASKS["transfer_cube"].gym_id
+    fps: int | None = None  # the task's
+    episode_length: int | None = None  # the task's
+    cameras: list[str] = field(default_factory=lambda: ObservationSpec().cameras)
+    observation_height: int = ObservationSpec.image_height
+    observation_width: int = ObservationSpec.image_width
+    environment_state: bool = ObservationSpec.environment_state
+    shadows: bool = ObservationSpec.shadows
     visualization_height: int = 480
     visualization_width: int = 640
     render_mode: str = "rgb_array"
@@ -74,6 +76,12 @@ class AlohaFastEnv(EnvConfig):
         self.observation.validate(
             spec, "env.", {"image_height": "observation_height", "image_width": "observation_width"}
         )
+        if self.fps is None:
+            self.fps = spec.fps
+        if self.fps != spec.fps:
+            raise ValueError(f"`env.fps` of {self.task} is {spec.fps} (its control rate), got {self.fps}")
+        if self.episode_length is None:
+            self.episode_length = spec.episode_length
         if self.episode_length < 1:
             raise ValueError(f"`env.episode_length` must be >= 1, got {self.episode_length}")
         self.features = {
@@ -109,8 +117,8 @@ class AlohaFastEnv(EnvConfig):
 
     @property
     def gym_id(self) -> str:
-        # Registered here rather than at plugin import, so that a vector env's worker process, which
-        # evaluates this property to make its env, registers the ids too (and only gymnasium is imported).
+        # Registering here rather than when the plugin is imported keeps gymnasium out of the plugin's import
+        # on LeRobot 0.4; every process that makes an env (a vector env's workers too) reads this first.
         register_gym_envs()
         return f"{GYM_NAMESPACE}/{self.task}"
 

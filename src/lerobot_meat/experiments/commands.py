@@ -42,9 +42,9 @@ def record_command(plan: Plan, layout: Layout, task: str) -> list[str]:
     cmd = [
         str(bin_dir() / "lerobot-meat-scripted"),
         f"--task={task}",
-        f"--root={layout.dataset_root(task)}",
-        f"--repo-id=local/{task}",
-        f"--num-episodes={dataset.num_episodes}",
+        f"--dataset.root={layout.dataset_root(task)}",
+        f"--dataset.repo_id=local/{task}",
+        f"--dataset.num_episodes={dataset.num_episodes}",
         f"--cameras={','.join(obs.cameras) or 'none'}",
         f"--image-height={obs.image_height}",
         f"--image-width={obs.image_width}",
@@ -94,12 +94,14 @@ def eval_command(plan: Plan, layout: Layout, run: Run) -> list[str]:
         f"--env.task={TASKS[run.task].gym_id}",
     ]
     if evaluation.env_type == "aloha_fast":
-        # The env renders exactly what the dataset recorded, so the policy gets the features it trained on.
+        # The env renders exactly what the dataset recorded (shadows included), so the policy gets the
+        # features it trained on.
         cmd += [
             f"--env.cameras={flag_value(obs.cameras)}",
             f"--env.environment_state={flag_value(obs.environment_state)}",
             f"--env.observation_height={obs.image_height}",
             f"--env.observation_width={obs.image_width}",
+            f"--env.shadows={flag_value(obs.shadows)}",
         ]
     episode_length = evaluation.episode_length_for(run.task)
     if episode_length is not None:

@@ -95,6 +95,10 @@ def _structure_problem(path: tuple[str, ...], declared: Any, raw: Any) -> str | 
     name = _field_name(path)
     declared = _without_none(declared)
     origin = typing.get_origin(declared)
+    if origin in (Union, types.UnionType):  # e.g. `Int | dict[str, Int | None]`: follow the written shape
+        members = [member for member in typing.get_args(declared) if member is not type(None)]
+        shaped = [member for member in members if _has_shape(member, raw)]
+        return _structure_problem(path, shaped[0], raw) if len(shaped) == 1 else None
     if is_dataclass(declared) or origin is dict:
         if not isinstance(raw, Mapping):
             return f"plan field {name!r} must be a mapping, got {raw!r}"
@@ -117,11 +121,35 @@ def _structure_problem(path: tuple[str, ...], declared: Any, raw: Any) -> str | 
         item_type = typing.get_args(declared)[0]
         children = [((*path, str(i)), item_type, value) for i, value in enumerate(raw)]
     else:
-        return None
+        return _leaf_problem(name, declared, raw)
     for child in children:
         problem = _structure_problem(*child)
         if problem:
             return problem
+    return None
+
+
+def _has_shape(declared: Any, raw: Any) -> bool:
+    """Whether `raw` is a mapping where `declared` is one, a list where it is a list, a scalar otherwise."""
+    declared = _without_none(declared)
+    origin = typing.get_origin(declared)
+    if is_dataclass(declared) or origin is dict:
+        return isinstance(raw, Mapping)
+    if origin is list:
+        return isinstance(raw, list)
+    return not isinstance(raw, (Mapping, list))
+
+
+def _leaf_problem(name: str, declared: Any, raw: Any) -> str | None:
+    """draccus's own complaint about one scalar, named by its full field name."""
+    if raw is None and _nullable(declared):
+        return None
+    try:
+        draccus.decode(declared, raw)
+    except DecodingError as error:
+        return f"plan field {name!r} {' '.join(error.message.split())}"
+    except (draccus.ParsingError, TypeError, ValueError):
+        return None
     return None
 
 

@@ -115,7 +115,7 @@ class EvalSpec:
         # here as well is an error rather than a silent override.
         managed = {"type", "task", "episode_length"}
         if self.env_type == "aloha_fast":
-            managed |= {"cameras", "environment_state", "observation_height", "observation_width"}
+            managed |= {"cameras", "environment_state", "observation_height", "observation_width", "shadows"}
         clash = sorted(managed & set(self.env_flags))
         if clash:
             fail("eval.env_flags", f"sets {clash}, which the harness sets (observation / eval keys)")

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from lerobot_meat.tasks import TASKS
+
 LABELS = {"aux_loss": "MEAT", "aux_free": "Aux-free", "none": "No balancing"}
 
 
@@ -61,8 +63,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="comma-separated names of the phase labels 0, 1, ...",
     )
-    # `--env.<field>=<value>` flags (default --env.type=aloha --env.task=AlohaTransferCube-v0) are not
-    # argparse options: `parse_env_config` hands them to draccus.
+    # `--env.<field>=<value>` flags (default: DEFAULT_ENV_FLAGS) are not argparse options:
+    # `parse_env_config` hands them to draccus.
     parser.add_argument(
         "--episodes",
         type=int,
@@ -153,7 +155,7 @@ def _summary_line(label: str, result: dict) -> str:
     )
 
 
-DEFAULT_ENV_FLAGS = ("--env.type=aloha", "--env.task=AlohaTransferCube-v0")
+DEFAULT_ENV_FLAGS = ("--env.type=aloha", f"--env.task={TASKS['transfer_cube'].gym_id}")
 
 
 def parse_env_config(env_flags: Sequence[str], max_steps: int | None = None) -> Any:

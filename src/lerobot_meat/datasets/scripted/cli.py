@@ -15,13 +15,19 @@ def parse_args(argv: list[str] | None = None) -> RecordingConfig:
         prog="lerobot-meat-scripted", description="Record scripted ALOHA demonstrations as a LeRobotDataset."
     )
     parser.add_argument("--task", required=True, choices=sorted(SCRIPTS))
-    parser.add_argument("--root", required=True, type=Path, help="where to write the dataset")
-    parser.add_argument("--num-episodes", type=int, default=50)
+    # The dataset's own settings are spelled as lerobot-record spells them.
     parser.add_argument(
-        "--cameras", default="top", help=f"comma-separated, from {','.join(ALOHA_CAMERAS)}; or none"
+        "--dataset.root", dest="root", required=True, type=Path, help="where to write the dataset"
     )
-    parser.add_argument("--image-height", type=int, default=480)
-    parser.add_argument("--image-width", type=int, default=640)
+    parser.add_argument("--dataset.num_episodes", dest="num_episodes", type=int, default=50)
+    default = ObservationSpec()
+    parser.add_argument(
+        "--cameras",
+        default=",".join(default.cameras),
+        help=f"comma-separated, from {','.join(ALOHA_CAMERAS)}; or none",
+    )
+    parser.add_argument("--image-height", type=int, default=default.image_height)
+    parser.add_argument("--image-width", type=int, default=default.image_width)
     parser.add_argument("--environment-state", action="store_true", help="also record object poses")
     parser.add_argument(
         "--episode-length", type=int, default=None, help="default: the task's demonstration length"
@@ -30,9 +36,13 @@ def parse_args(argv: list[str] | None = None) -> RecordingConfig:
     parser.add_argument(
         "--only-success", action="store_true", help="keep only episodes that reach the last reward stage"
     )
-    parser.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --root")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace an existing dataset at --dataset.root"
+    )
     parser.add_argument("--no-shadows", action="store_true", help="render without shadows (faster on CPU)")
-    parser.add_argument("--repo-id", default=None, help="dataset repo id (default: local/<root name>)")
+    parser.add_argument(
+        "--dataset.repo_id", dest="repo_id", default=None, help="dataset repo id (default: local/<root name>)"
+    )
     args = parser.parse_args(argv)
     cameras = (
         [] if args.cameras.strip().lower() == "none" else [c.strip() for c in args.cameras.split(",") if c]

@@ -17,15 +17,20 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from dm_control import mujoco
-from dm_control.rl import control
-from dm_control.suite import base
-from gym_aloha.constants import ASSETS_DIR, DT, normalize_puppet_gripper_position
-from gym_aloha.tasks.sim_end_effector import InsertionEndEffectorTask, TransferCubeEndEffectorTask
-from gym_aloha.utils import sample_box_pose, sample_insertion_pose
-from scipy.spatial.transform import Rotation
 
+from lerobot_meat.extras import missing_extra
 from lerobot_meat.tasks import get_task
+
+try:
+    from dm_control import mujoco
+    from dm_control.rl import control
+    from dm_control.suite import base
+    from gym_aloha.constants import ASSETS_DIR, DT, normalize_puppet_gripper_position
+    from gym_aloha.tasks.sim_end_effector import InsertionEndEffectorTask, TransferCubeEndEffectorTask
+    from gym_aloha.utils import sample_box_pose, sample_insertion_pose
+    from scipy.spatial.transform import Rotation
+except ImportError as error:
+    raise missing_extra("aloha", error) from error
 
 ARMS = ("left", "right")
 FEEDBACK_SOURCES = ("end_effector", "joint")
@@ -423,7 +428,7 @@ class ScriptedEpisode:
 
     @property
     def success(self) -> bool:
-        return bool(self.rewards.max() == 4)
+        return bool(self.rewards.max() == get_task(self.task).max_stage)
 
 
 def run_scripted_episode(task: str, seed: int, episode_length: int | None = None) -> ScriptedEpisode:

@@ -19,14 +19,19 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
-from gym_aloha.constants import ACTIONS, JOINTS
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from tqdm import tqdm
 
 from lerobot_meat.datasets.scripted.policies import SCRIPTS, run_scripted_episode
 from lerobot_meat.envs.aloha_fast import FastAlohaEnv
+from lerobot_meat.extras import missing_extra
 from lerobot_meat.observation import ENV_STATE_KEY, IMAGE_KEY_PREFIX, STATE_KEY, ObservationSpec
 from lerobot_meat.tasks import TaskSpec, get_task
+
+try:
+    from gym_aloha.constants import ACTIONS, JOINTS
+except ImportError as error:
+    raise missing_extra("aloha", error) from error
 
 
 @dataclass
@@ -59,7 +64,7 @@ class RecordingConfig:
         flags = ("cameras", "image_height", "image_width", "environment_state")
         self.observation.validate(self.spec, "--", {name: name.replace("_", "-") for name in flags})
         if self.num_episodes < 1:
-            raise ValueError(f"--num-episodes must be >= 1, got {self.num_episodes}")
+            raise ValueError(f"--dataset.num_episodes must be >= 1, got {self.num_episodes}")
         if self.episode_length is not None and self.episode_length < 1:
             raise ValueError(f"--episode-length must be >= 1, got {self.episode_length}")
         if self.root.exists() and not self.overwrite:

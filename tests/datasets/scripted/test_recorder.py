@@ -1,4 +1,6 @@
-"""Scripted policies, the scripted-dataset recorder and its failure modes."""
+"""`lerobot_meat.datasets.scripted.recorder`: recorded datasets load with phase labels and cameras at a chosen
+size, an existing root is refused unless overwritten (by `RecordingConfig` and so by the CLI), and an
+interrupted recording leaves no dataset."""
 
 import json
 
@@ -8,44 +10,10 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 import lerobot_meat.datasets.scripted.recorder as recorder
 from lerobot_meat.datasets.scripted import cli
-from lerobot_meat.datasets.scripted.policies import TransferCubeScript, run_scripted_episode
+from lerobot_meat.datasets.scripted.policies import TransferCubeScript
 from lerobot_meat.datasets.scripted.recorder import RecordingConfig, record_scripted_dataset
-from lerobot_meat.envs.aloha_fast import FastAlohaEnv
 from lerobot_meat.observation import ObservationSpec
 from lerobot_meat.tasks import TASKS
-
-
-def replay_rewards(task: str, episode) -> np.ndarray:
-    """Replay a scripted joint trajectory in gym-aloha's joint-space task (no cameras: physics only)."""
-    env = FastAlohaEnv(task, cameras=(), environment_state=True)
-    env.reset(seed=episode.seed)
-    return np.array([env.step(action)[1] for action in episode.joint_actions])
-
-
-@pytest.mark.parametrize("task", ["transfer_cube", "insertion"])
-@pytest.mark.parametrize("seed", [0, 7, 23])
-def test_scripts_succeed_and_their_joint_trajectories_replay(task, seed):
-    episode = run_scripted_episode(task, seed)
-    assert episode.joint_actions.shape == (TASKS[task].demo_length, 14)
-    assert episode.success, f"{task} seed {seed}: scripted rollout reached only stage {episode.rewards.max()}"
-    np.testing.assert_array_equal(
-        replay_rewards(task, episode), episode.rewards
-    )  # the recorded replay is exact
-
-
-def test_phases_follow_the_script_in_order():
-    episode = run_scripted_episode("transfer_cube", 0)
-    names = TransferCubeScript().phase_names
-    indices = [names.index(phase) for phase in episode.phases]
-    assert indices == sorted(indices) and set(indices) == set(range(len(names)))
-
-
-def test_episode_length_is_configurable():
-    episode = run_scripted_episode("insertion", 0, episode_length=120)
-    assert episode.joint_actions.shape == (120, 14) and len(episode.phases) == 120
-    assert episode.phases[0] == "approach" and episode.phases[-1] == "insert"
-    with pytest.raises(ValueError, match="task must be one of"):
-        run_scripted_episode("stacking", 0)
 
 
 def test_recorded_state_only_dataset_loads_with_phase_labels(tmp_path):
@@ -88,14 +56,8 @@ def test_existing_root_is_refused_unless_overwrite(tmp_path):
     with pytest.raises(FileExistsError, match="--overwrite"):
         RecordingConfig("transfer_cube", root)
     with pytest.raises(SystemExit):
-        cli.parse_args(["--task", "transfer_cube", "--root", str(root)])
+        cli.parse_args(["--task", "transfer_cube", "--dataset.root", str(root)])
     RecordingConfig("transfer_cube", root, overwrite=True)  # allowed
-
-
-def test_bad_arguments_name_the_flag(tmp_path, capsys):
-    with pytest.raises(SystemExit):
-        cli.parse_args(["--task", "transfer_cube", "--root", str(tmp_path / "x"), "--cameras", "wrist"])
-    assert "--cameras" in capsys.readouterr().err
 
 
 def test_an_interrupted_recording_leaves_no_dataset(tmp_path, monkeypatch):

@@ -1,0 +1,20 @@
+"""The optional extras of `lerobot_policy_meat`, and one clear error when a command needs a missing one."""
+
+# extra -> what it provides
+EXTRAS = {
+    "aloha": "the ALOHA simulation (the aloha_fast env, scripted demonstrations)",
+    "bench": "LeRobot's Diffusion Policy for the benchmark",
+}
+
+
+def missing_extra(extra: str, error: ImportError) -> ImportError:
+    """An ImportError that names what failed to import and the extra that installs it.
+
+    Used as `except ImportError as error: raise missing_extra("aloha", error) from error` around a module's
+    optional imports.
+    """
+    return ImportError(
+        f"{EXTRAS[extra]} needs {error.name or 'a module'!r}, which does not import here ({error}). Install "
+        f'the `{extra}` extra: pip install -e ".[{extra}]" in a checkout, or pip install '
+        f'"lerobot_policy_meat[{extra}]" (on Python 3.13 see the README\'s install section).'
+    )

@@ -1,0 +1,52 @@
+"""The light env configs: defaults from the task registry, field-named errors, LeRobot's feature mapping and
+lazy gym registration (no simulator is imported here)."""
+
+import dataclasses
+
+import gymnasium as gym
+import pytest
+
+from lerobot_meat.envs import configs
+from lerobot_meat.envs.configs import AlohaFastEnv, register_gym_envs
+from lerobot_meat.tasks import TASKS
+
+
+def test_rate_and_episode_length_come_from_the_task():
+    cube = AlohaFastEnv()
+    assert (cube.task, cube.fps, cube.episode_length) == ("AlohaTransferCube-v0", 50, 400)
+    insertion = AlohaFastEnv(task="AlohaInsertion-v0", episode_length=30)
+    assert (insertion.fps, insertion.episode_length) == (TASKS["insertion"].fps, 30)
+
+
+def test_env_config_maps_features_like_lerobots_aloha():
+    cfg = AlohaFastEnv(task="AlohaTransferCube-v0", cameras=["top", "angle"], environment_state=True)
+    assert cfg.type == "aloha_fast" and cfg.gym_id == "lerobot_meat/AlohaTransferCube-v0"
+    assert cfg.features_map["pixels/top"] == "observation.images.top"
+    assert cfg.features_map["agent_pos"] == "observation.state"
+    assert cfg.features_map["environment_state"] == "observation.environment_state"
+    assert cfg.features["pixels/angle"].shape == (480, 640, 3)
+    assert cfg.features["environment_state"].shape == (TASKS["transfer_cube"].env_state_size,)
+    assert cfg.observation.cameras == ["top", "angle"] and cfg.observation.environment_state
+
+
+@pytest.mark.parametrize(
+    "overrides, field_name",
+    [({"task": "AlohaStack-v0"}, "env.task"), ({"cameras": ["wrist"]}, "env.cameras"),
+     ({"cameras": []}, "env.cameras"), ({"observation_height": 0}, "env.observation_height"),
+     ({"fps": 30}, "env.fps"), ({"episode_length": 0}, "env.episode_length")],
+)  # fmt: skip
+def test_bad_env_config_is_rejected(overrides, field_name):
+    with pytest.raises(ValueError, match=field_name):
+        AlohaFastEnv(**overrides)
+
+
+def test_registration_is_lazy_and_skips_tasks_of_other_env_types(monkeypatch):
+    other = dataclasses.replace(TASKS["insertion"], name="other", env_type="robosuite", gym_id="Other-v0")
+    monkeypatch.setitem(configs.TASKS, "other", other)
+    register_gym_envs()
+    for spec in TASKS.values():
+        if spec.env_type == "aloha_fast":
+            entry = gym.registry[f"lerobot_meat/{spec.gym_id}"]
+            assert entry.entry_point == configs.ENTRY_POINTS["aloha_fast"]  # a string: imported on make
+            assert entry.kwargs == {"task": spec.name}
+    assert "lerobot_meat/Other-v0" not in gym.registry  # no simulator for that env type here

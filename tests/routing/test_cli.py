@@ -1,0 +1,175 @@
+"""`lerobot-meat-routing` (`lerobot_meat.routing.cli`): the env flags as lerobot-eval parses them, one clear
+line for a bad --policy.path, and end to end as a subprocess (dataset replay with a second checkpoint to
+compare, and a short gym-aloha rollout)."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+from helpers import tiny_config, write_tiny_dataset
+from lerobot_meat import MEATPolicy, make_meat_pre_post_processors
+
+PHASES = ["approach", "grasp", "lift"]
+
+
+def test_env_flags_parse_into_the_env_types_config_as_lerobot_eval_parses_them():
+    from lerobot_meat.routing.cli import parse_env_config
+
+    default = parse_env_config([])
+    assert (default.type, default.task) == ("aloha", "AlohaTransferCube-v0")
+    cfg = parse_env_config(
+        [
+            "--env.type=aloha_fast",
+            "--env.cameras=[top,angle]",
+            "--env.shadows=false",
+            "--env.episode_length=9",
+        ],
+        max_steps=5,
+    )
+    assert (cfg.type, cfg.task, cfg.cameras, cfg.shadows, cfg.episode_length) == (
+        "aloha_fast", "AlohaTransferCube-v0", ["top", "angle"], False, 5
+    )  # fmt: skip
+    with pytest.raises(SystemExit, match="env.cameras"):  # the env config's own message, on one line
+        parse_env_config(["--env.type=aloha_fast", "--env.cameras=[wrist]"])
+
+
+@pytest.mark.parametrize("kind", ["missing", "no_config", "not_meat", "bad_hub_id"])
+def test_a_bad_policy_path_is_one_clear_line(kind, tmp_path, capsys):
+    from lerobot_meat.routing.cli import main
+
+    if kind == "missing":
+        path, expected = tmp_path / "nope" / "pretrained_model", "no such checkpoint directory"
+    elif kind == "no_config":
+        path, expected = tmp_path, "has no config.json"
+    elif kind == "not_meat":
+        path, expected = tmp_path / "act", "'act' checkpoint; routing statistics need a MEAT checkpoint"
+        from lerobot.configs.types import FeatureType, PolicyFeature
+        from lerobot.policies.act.configuration_act import ACTConfig
+
+        ACTConfig(
+            input_features={"observation.state": PolicyFeature(FeatureType.STATE, (4,))},
+            output_features={"action": PolicyFeature(FeatureType.ACTION, (4,))},
+        ).save_pretrained(path)
+    else:
+        path, expected = "nobody/no-such-model", "cannot load a policy config"
+    with pytest.raises(SystemExit) as raised:
+        main([f"--policy.path={path}", "--source=env", f"--output-dir={tmp_path / 'out'}"])
+    message = str(raised.value)
+    assert expected in message and "\n" not in message, message
+
+
+# --- end to end ----------------------------------------------------------------------------------------
+def write_phase_dataset(root: Path, n_episodes: int = 2, episode_length: int = 12) -> Path:
+    """tests/helpers.py's tiny dataset plus a per-frame `phase_index` column with names."""
+    return write_tiny_dataset(root, n_episodes, episode_length, phases=list(PHASES))
+
+
+def save_checkpoint(dataset_root: Path, out: Path, seed: int, **overrides) -> Path:
+    """A checkpoint dir laid out as lerobot-train saves `pretrained_model` (weights, config, processors)."""
+    torch.manual_seed(seed)
+    policy = MEATPolicy(tiny_config(n_encoder_layers=2, n_decoder_layers=2, n_action_steps=5, **overrides))
+    policy.save_pretrained(out)
+    stats = LeRobotDatasetMetadata("local/phases", root=dataset_root).stats
+    for processor in make_meat_pre_post_processors(policy.config, dataset_stats=stats):
+        processor.save_pretrained(out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def checkpoints(tmp_path_factory):
+    base = tmp_path_factory.mktemp("routing_cli")
+    dataset = write_phase_dataset(base / "data")
+    meat = save_checkpoint(dataset, base / "meat" / "pretrained_model", seed=0, load_balancing="aux_loss")
+    aux_free = save_checkpoint(
+        dataset, base / "auxfree" / "pretrained_model", seed=1, load_balancing="aux_free"
+    )
+    return dataset, meat, aux_free
+
+
+def run_cli(args: list[str], cwd: Path) -> str:
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    result = subprocess.run(
+        [sys.executable, "-m", "lerobot_meat.routing.cli", *args, "--no-progress"],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    output = result.stdout + result.stderr
+    assert result.returncode == 0, output[-4000:]
+    return result.stdout
+
+
+@pytest.fixture(scope="session")
+def assert_model_report(report_files, assert_png):
+    def check(directory: Path, n_records: int) -> dict:
+        for name in report_files.tables + report_files.other:
+            assert (directory / name).stat().st_size > 0, name
+        for stem in report_files.figures:
+            assert_png(directory / f"{stem}.png")
+            assert (directory / f"{stem}.csv").stat().st_size > 0, stem
+            assert (directory / f"{stem}.json").stat().st_size > 0, stem
+        result = json.loads((directory / "metrics.json").read_text())
+        assert result["n_records"] == n_records
+        assert sorted(result["layers"]) == ["decoder.0", "decoder.1", "encoder.0", "encoder.1"]
+        return result
+
+    return check
+
+
+@pytest.mark.slow
+def test_cli_dataset_replay_with_a_comparison(checkpoints, tmp_path, assert_model_report, assert_png):
+    dataset, meat, aux_free = checkpoints
+    out = tmp_path / "report"
+    stdout = run_cli(
+        [
+            f"--policy.path={meat}",
+            f"--compare={aux_free}",
+            "--source=dataset",
+            "--dataset.repo_id=local/phases",
+            f"--dataset.root={dataset}",
+            "--max-steps=10",
+            "--batch-size=5",
+            f"--output-dir={out}",
+            "--hidden-samples=50",
+        ],
+        cwd=tmp_path,
+    )
+    assert "MEAT routing report (dataset)" in stdout and "MEAT:" in stdout and "Aux-free:" in stdout
+    for label in ("meat", "aux-free"):
+        result = assert_model_report(out / label, n_records=20)  # 2 episodes x the first 10 frames
+        assert result["source"]["phase_column"] == "phase_index" and result["phase_names"] == PHASES
+        assert result["mean"]["phase_nmi"] is not None
+    assert [row["variant"] for row in json.loads((out / "table3.json").read_text())] == ["MEAT", "Aux-free"]
+    assert_png(out / "fig6_gating_compare.png")
+    assert (out / "report.md").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_cli_short_sim_rollout(checkpoints, tmp_path, assert_model_report):
+    _, meat, _ = checkpoints
+    out = tmp_path / "report"
+    stdout = run_cli(
+        [
+            f"--policy.path={meat}",
+            "--source=env",
+            "--env.type=aloha",
+            "--env.task=AlohaTransferCube-v0",
+            "--env.episode_length=10",
+            "--episodes=1",
+            f"--output-dir={out}",
+        ],
+        cwd=tmp_path,
+    )
+    assert "MEAT routing report (env)" in stdout
+    result = assert_model_report(out, n_records=2)  # n_action_steps = 5: the model runs at steps 0 and 5
+    assert result["source"]["max_rewards"] and len(result["source"]["successes"]) == 1
+    rows = (out / "records.csv").read_text().splitlines()
+    assert rows[1].split(",")[1:3] == ["0", "0"] and rows[2].split(",")[1:3] == ["0", "5"]
