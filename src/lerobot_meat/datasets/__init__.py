@@ -1,1 +1,2 @@
-"""Datasets the lab makes: scripted demonstrations recorded as LeRobotDatasets (`scripted`)."""
+"""Datasets the lab makes: scripted demonstrations (`scripted`), conversions from other layouts (`convert`),
+and the one way both write a LeRobotDataset (`writing`)."""

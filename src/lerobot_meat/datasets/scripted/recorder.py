@@ -11,10 +11,7 @@ The dataset is written to `<root>.partial` and renamed to `<root>` only once it 
 run never leaves a dataset that loads as complete.
 """
 
-import contextlib
 import json
-import shutil
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -23,6 +20,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from tqdm import tqdm
 
 from lerobot_meat.datasets.scripted.policies import SCRIPTS, run_scripted_episode
+from lerobot_meat.datasets.writing import refuse_existing, writing_dataset
 from lerobot_meat.envs.aloha_fast import FastAlohaEnv
 from lerobot_meat.extras import missing_extra
 from lerobot_meat.observation import ENV_STATE_KEY, IMAGE_KEY_PREFIX, STATE_KEY, ObservationSpec
@@ -67,8 +65,7 @@ class RecordingConfig:
             raise ValueError(f"--dataset.num_episodes must be >= 1, got {self.num_episodes}")
         if self.episode_length is not None and self.episode_length < 1:
             raise ValueError(f"--episode-length must be >= 1, got {self.episode_length}")
-        if self.root.exists() and not self.overwrite:
-            raise FileExistsError(f"{self.root} already exists; pass --overwrite to replace it")
+        refuse_existing(self.root, self.overwrite)
         if self.repo_id is None:
             self.repo_id = f"local/{self.root.name}"
 
@@ -95,30 +92,9 @@ def dataset_features(cfg: RecordingConfig) -> dict:
     return features
 
 
-@contextlib.contextmanager
-def _quiet_datasets_progress() -> Iterator[None]:
-    """Hide the `datasets` library's "Map" bars while recording: they would interleave with ours."""
-    from datasets.utils import logging as datasets_logging  # noqa: PLC0415
-
-    was_enabled = datasets_logging.is_progress_bar_enabled()
-    datasets_logging.disable_progress_bar()
-    try:
-        yield
-    finally:
-        if was_enabled:
-            datasets_logging.enable_progress_bar()
-
-
 def record_scripted_dataset(cfg: RecordingConfig) -> dict:
     """Record `cfg.num_episodes` scripted episodes; returns the summary also written to
     `<root>/scripted_summary.json`."""
-    with _quiet_datasets_progress():
-        return _record(cfg)
-
-
-def _record(cfg: RecordingConfig) -> dict:
-    partial = cfg.root.with_name(cfg.root.name + ".partial")
-    shutil.rmtree(partial, ignore_errors=True)
     phase_names = list(cfg.spec.phase_names)
     observation = cfg.observation
     env = FastAlohaEnv(
@@ -130,62 +106,48 @@ def _record(cfg: RecordingConfig) -> dict:
         shadows=observation.shadows,
     )
     episodes = []
-    dataset = None
     try:
-        dataset = LeRobotDataset.create(
-            cfg.repo_id, fps=cfg.spec.fps, features=dataset_features(cfg), root=partial, robot_type="aloha",
-            use_videos=False,
-        )  # fmt: skip
-        for index in tqdm(range(cfg.num_episodes), desc=f"scripted {cfg.task}", unit="episode"):
-            seed = cfg.seed + index
-            scripted = run_scripted_episode(cfg.task, seed, cfg.length)
-            max_stage = _replay_into(dataset, env, scripted, phase_names, cfg)
-            success = max_stage == cfg.spec.max_stage
-            keep = success or not cfg.only_success
-            if keep:
-                dataset.save_episode()
-            else:
-                dataset.clear_episode_buffer()
-            episodes.append(
-                {
-                    "seed": seed,
-                    "rollout_success": scripted.success,
-                    "max_reward": int(max_stage),
-                    "success": success,
-                    "saved": keep,
-                }
-            )
-        dataset.finalize()
-        summary = {
-            "task": cfg.task,
-            "n_episodes": len(episodes),
-            "n_success": sum(e["success"] for e in episodes),
-            "n_saved": sum(e["saved"] for e in episodes),
-            "success_rate": sum(e["success"] for e in episodes) / len(episodes),
-            "n_rollout_success": sum(e["rollout_success"] for e in episodes),
-            "phase_names": phase_names,
-            "episodes": episodes,
-            "config": {
-                key: str(value) if isinstance(value, Path) else value for key, value in asdict(cfg).items()
-            },
-        }
-        if summary["n_saved"] == 0:
-            raise RuntimeError(f"no episode was saved ({summary['n_success']} successes); nothing to write")
-        (partial / "scripted_summary.json").write_text(json.dumps(summary, indent=2))
-        if cfg.root.exists():
-            shutil.rmtree(cfg.root)
-        partial.rename(cfg.root)
-    except BaseException:
-        if dataset is not None:
-            # Close LeRobot's writers first: they flush buffered metadata when closed or collected, which
-            # would re-create files after the directory is removed.
-            try:
-                dataset.clear_episode_buffer()
-                dataset.finalize()
-            finally:
-                del dataset
-        shutil.rmtree(partial, ignore_errors=True)
-        raise
+        with writing_dataset(
+            cfg.root, cfg.repo_id, fps=cfg.spec.fps, features=dataset_features(cfg), robot_type="aloha"
+        ) as dataset:
+            for index in tqdm(range(cfg.num_episodes), desc=f"scripted {cfg.task}", unit="episode"):
+                seed = cfg.seed + index
+                scripted = run_scripted_episode(cfg.task, seed, cfg.length)
+                max_stage = _replay_into(dataset, env, scripted, phase_names, cfg)
+                success = max_stage == cfg.spec.max_stage
+                keep = success or not cfg.only_success
+                if keep:
+                    dataset.save_episode()
+                else:
+                    dataset.clear_episode_buffer()
+                episodes.append(
+                    {
+                        "seed": seed,
+                        "rollout_success": scripted.success,
+                        "max_reward": int(max_stage),
+                        "success": success,
+                        "saved": keep,
+                    }
+                )
+            summary = {
+                "task": cfg.task,
+                "n_episodes": len(episodes),
+                "n_success": sum(e["success"] for e in episodes),
+                "n_saved": sum(e["saved"] for e in episodes),
+                "success_rate": sum(e["success"] for e in episodes) / len(episodes),
+                "n_rollout_success": sum(e["rollout_success"] for e in episodes),
+                "phase_names": phase_names,
+                "episodes": episodes,
+                "config": {
+                    key: str(value) if isinstance(value, Path) else value
+                    for key, value in asdict(cfg).items()
+                },
+            }
+            if summary["n_saved"] == 0:
+                raise RuntimeError(
+                    f"no episode was saved ({summary['n_success']} successes); nothing to write"
+                )
+            (dataset.root / "scripted_summary.json").write_text(json.dumps(summary, indent=2))
     finally:
         env.close()
     return summary

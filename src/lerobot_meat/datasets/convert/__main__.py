@@ -1,0 +1,5 @@
+import sys
+
+from lerobot_meat.datasets.convert.cli import main
+
+sys.exit(main())

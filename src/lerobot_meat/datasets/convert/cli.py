@@ -1,0 +1,92 @@
+"""`lerobot-meat-convert LAYOUT SRC DST`: demonstrations in another layout -> a LeRobotDataset."""
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from lerobot_meat.datasets.convert import LAYOUTS, ConversionError, ConvertOptions, get_layout
+from lerobot_meat.datasets.convert.convert import convert
+
+
+def build_parser() -> argparse.ArgumentParser:
+    layouts = "\n".join(f"  {name:<12} {get_layout(name).description}" for name in LAYOUTS)
+    parser = argparse.ArgumentParser(
+        prog="lerobot-meat-convert",
+        description="Convert demonstrations (one file per episode) into a LeRobotDataset for lerobot-train.",
+        epilog=f"layouts:\n{layouts}\n\nSRC is one episode file or a folder of them (natural order: "
+        "episode_2 before episode_10). docs/converters.md has the layouts in full.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("layout", choices=sorted(LAYOUTS), help="the source layout (see below)")
+    parser.add_argument("source", type=Path, help="an episode file or a folder of episode files")
+    parser.add_argument("destination", type=Path, help="the LeRobotDataset root to write")
+    parser.add_argument("--dataset.repo_id", dest="repo_id", default=None, help="default: local/<DST name>")
+    parser.add_argument("--fps", type=int, default=None, help="the source's rate (default: the layout's)")
+    parser.add_argument(
+        "--cameras", default=None, help="comma-separated cameras to keep (default: all); none"
+    )
+    parser.add_argument(
+        "--image-height", type=int, default=None, help="resize every camera (with --image-width)"
+    )
+    parser.add_argument("--image-width", type=int, default=None)
+    parser.add_argument(
+        "--task", default=None, help="the task string of every frame (default: SRC's folder name)"
+    )
+    parser.add_argument("--video", action="store_true", help="store cameras as videos rather than images")
+    parser.add_argument("--num-workers", type=int, default=0, help="threads reading and decoding ahead")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing DST")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    return parser
+
+
+def options_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser) -> ConvertOptions:
+    if (args.image_height is None) != (args.image_width is None):
+        parser.error("--image-height and --image-width go together")
+    for name in ("image_height", "image_width", "fps"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            parser.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
+    if args.num_workers < 0:
+        parser.error(f"--num-workers must be >= 0, got {args.num_workers}")
+    cameras = None
+    if args.cameras is not None:
+        cameras = (
+            ()
+            if args.cameras.strip().lower() == "none"
+            else tuple(c.strip() for c in args.cameras.split(",") if c)
+        )
+    size = (args.image_height, args.image_width) if args.image_height is not None else None
+    return ConvertOptions(cameras=cameras, image_size=size, fps=args.fps, task=args.task)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    options = options_from_args(args, parser)
+    try:
+        summary = convert(
+            get_layout(args.layout),
+            args.source,
+            args.destination,
+            options,
+            repo_id=args.repo_id,
+            video=args.video,
+            num_workers=args.num_workers,
+            overwrite=args.overwrite,
+            progress=not args.no_progress,
+        )
+    except (ConversionError, FileExistsError) as error:
+        print(f"lerobot-meat-convert: {error}", file=sys.stderr)
+        return 2
+    print(json.dumps(summary.to_dict(), indent=1))
+    print(
+        f"{summary.episodes} episodes, {summary.frames} frames -> {summary.destination} "
+        f"({summary.frames_per_second:.0f} frames/s)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

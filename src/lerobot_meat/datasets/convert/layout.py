@@ -1,0 +1,104 @@
+"""What a source layout is: how to find its episode files, check them, describe and read their frames.
+
+A layout module subclasses `Layout`; `convert.convert` does the rest (checks across episodes, features of the
+images, the LeRobotDataset writing), so adding a layout is one module and one entry in `LAYOUTS`.
+"""
+
+import abc
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+class ConversionError(ValueError):
+    """Source data that cannot be converted; the message names the file, the dataset and what was expected."""
+
+
+@dataclass(frozen=True)
+class EpisodeInfo:
+    """One checked episode file.
+
+    Attributes:
+        path: The file.
+        length: Frames in the episode.
+        cameras: Camera name -> (H, W, 3) of its decoded frames, in the file's order.
+        shapes: Non-image dataset name -> per-frame shape, e.g. {"action": (14,)}.
+    """
+
+    path: Path
+    length: int
+    cameras: dict[str, tuple[int, int, int]]
+    shapes: dict[str, tuple[int, ...]]
+
+
+@dataclass(frozen=True)
+class ConvertOptions:
+    """How to convert, whatever the layout.
+
+    Attributes:
+        cameras: Cameras to keep, in this order; None keeps every camera of the source.
+        image_size: (H, W) to resize every camera to; None keeps the stored size.
+        fps: Frames per second of the source; None means the layout's default.
+        task: The task string of every frame; None means the layout's default for the source.
+    """
+
+    cameras: tuple[str, ...] | None = None
+    image_size: tuple[int, int] | None = None
+    fps: int | None = None
+    task: str | None = None
+
+
+def vector_feature(shape: tuple[int, ...], names: list[str]) -> dict:
+    """A float32 per-frame vector feature; `names` label its entries when it has exactly that many."""
+    (size,) = shape
+    return {"dtype": "float32", "shape": (size,), "names": list(names) if size == len(names) else None}
+
+
+def natural_key(path: Path) -> list:
+    """Sort key that puts episode_2 before episode_10."""
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)]
+
+
+class Layout(abc.ABC):
+    """One on-disk layout of demonstrations (one file per episode)."""
+
+    name: str
+    description: str
+    default_fps: int
+    robot_type: str | None = None
+    suffixes: tuple[str, ...] = (".hdf5", ".h5")
+
+    def find_episodes(self, source: Path) -> list[Path]:
+        """`source` itself when it is a file, else its episode files in natural order."""
+        source = Path(source)
+        if source.is_file():
+            return [source]
+        if not source.is_dir():
+            raise ConversionError(f"{source}: no such file or directory")
+        paths = sorted(
+            (p for p in source.iterdir() if p.suffix in self.suffixes and p.is_file()), key=natural_key
+        )
+        if not paths:
+            raise ConversionError(f"{source}: no {'/'.join(self.suffixes)} episode files in this folder")
+        return paths
+
+    def default_task(self, source: Path) -> str:
+        """The task string when none is given: the source folder's name, as a sentence-free label."""
+        source = Path(source)
+        return (source if source.is_dir() else source.parent).name or self.name
+
+    @abc.abstractmethod
+    def inspect(self, path: Path) -> EpisodeInfo:
+        """Open and check one episode file without reading its images; `ConversionError` if it is bad."""
+
+    @abc.abstractmethod
+    def features(self, info: EpisodeInfo) -> dict[str, dict]:
+        """LeRobotDataset features of everything but the cameras (those are the converter's)."""
+
+    @abc.abstractmethod
+    def frames(self, info: EpisodeInfo, cameras: tuple[str, ...]) -> Iterator[dict[str, np.ndarray]]:
+        """The episode's frames: feature name -> array, images as stored ((H, W, 3) uint8) under the camera's
+        name; raise `ConversionError` for a frame that does not match `info`."""

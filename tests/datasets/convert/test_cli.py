@@ -1,0 +1,55 @@
+"""`lerobot-meat-convert` as a user runs it: convert, then train MEAT on the result with lerobot-train."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from helpers import TINY_POLICY_FLAGS
+from lerobot_meat.datasets.convert.cli import main
+
+BIN = Path(sys.executable).parent
+
+
+def test_bad_input_is_one_line_and_exit_code_2(tmp_path, capsys):
+    (tmp_path / "episode_0.hdf5").write_text("not hdf5")
+    assert main(["aloha-hdf5", str(tmp_path), str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("lerobot-meat-convert: ") and "not an HDF5 file" in err and "\n" not in err
+    with pytest.raises(SystemExit):
+        main(["aloha-hdf5", str(tmp_path), str(tmp_path / "out"), "--image-height", "10"])
+    assert "--image-height and --image-width go together" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["robomimic", str(tmp_path), str(tmp_path / "out")])
+    assert "invalid choice: 'robomimic'" in capsys.readouterr().err
+
+
+def test_help_lists_the_layouts():
+    result = subprocess.run([str(BIN / "lerobot-meat-convert"), "--help"], capture_output=True, text=True)
+    assert result.returncode == 0 and "aloha-hdf5" in result.stdout and "lite6-hdf5" in result.stdout
+
+
+@pytest.mark.slow
+def test_lerobot_train_trains_meat_on_a_converted_dataset(tmp_path, aloha_episode):
+    source = tmp_path / "aloha"
+    source.mkdir()
+    for i in range(2):
+        aloha_episode(source / f"episode_{i}.hdf5", length=15, seed=i, compress=True)
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    convert = [str(BIN / "lerobot-meat-convert"), "aloha-hdf5", str(source), str(tmp_path / "data"),
+               "--cameras", "cam_high", "--dataset.repo_id", "local/aloha", "--no-progress"]  # fmt: skip
+    result = subprocess.run(convert, capture_output=True, text=True, env=env, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert json.loads(result.stdout[: result.stdout.rindex("}") + 1])["frames"] == 30
+    out = tmp_path / "train"
+    train = [str(BIN / "lerobot-train"), "--policy.type=meat", *TINY_POLICY_FLAGS,
+             "--dataset.repo_id=local/aloha", f"--dataset.root={tmp_path / 'data'}", f"--output_dir={out}",
+             "--steps=2", "--save_freq=2", "--batch_size=2", "--num_workers=0", "--policy.device=cpu",
+             "--policy.push_to_hub=false", "--wandb.enable=false"]  # fmt: skip
+    result = subprocess.run(train, capture_output=True, text=True, env=env, timeout=600)
+    assert result.returncode == 0, (result.stdout + result.stderr)[-4000:]
+    config = json.loads((out / "checkpoints" / "000002" / "pretrained_model" / "config.json").read_text())
+    assert {"observation.images.cam_high", "observation.state"} <= set(config["input_features"])
