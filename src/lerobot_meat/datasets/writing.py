@@ -65,17 +65,31 @@ def writing_dataset(
             )
             yield dataset
             dataset.finalize()
-        if root.exists():
-            shutil.rmtree(root)
-        partial.rename(root)
     except BaseException:
-        if dataset is not None:
-            # Close LeRobot's writers first: they flush buffered metadata when closed or collected, which
-            # would re-create files after the directory is removed.
-            try:
+        try:
+            if dataset is not None:
+                # Close LeRobot's writers first: they flush buffered metadata when closed or collected,
+                # which would re-create files after the directory is removed.
                 dataset.clear_episode_buffer()
                 dataset.finalize()
-            finally:
-                del dataset
-        shutil.rmtree(partial, ignore_errors=True)
+        except Exception:  # the original error is the one to report
+            pass
+        finally:
+            del dataset
+            shutil.rmtree(partial, ignore_errors=True)
         raise
+    _replace(root, partial)
+
+
+def _replace(root: Path, complete: Path) -> None:
+    """Move the complete dataset to `root`. An existing `root` is moved aside to `<root>.old` first and
+    removed last, so an interrupt at any point leaves a complete dataset, the old or the new one, under one of
+    the three names; a directory named `root` is always complete."""
+    if not root.exists():
+        complete.rename(root)
+        return
+    old = root.with_name(root.name + ".old")
+    shutil.rmtree(old, ignore_errors=True)
+    root.rename(old)
+    complete.rename(root)
+    shutil.rmtree(old)

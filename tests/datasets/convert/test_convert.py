@@ -73,10 +73,47 @@ def test_episodes_must_agree_on_cameras_and_sizes(tmp_path, aloha_episode):
         ConversionError, match=r"no camera \['wrist'\]; its cameras are \['cam_high', 'cam_low'\]"
     ):
         convert(ALOHA, tmp_path, tmp_path / "out", ConvertOptions(cameras=("wrist",)), progress=False)
-    # Resizing to one size makes them agree only if the stored sizes already agree: the check comes first.
+    # Resizing every camera to one size makes different stored sizes fine.
+    convert(ALOHA, tmp_path, tmp_path / "out", ConvertOptions(image_size=(10, 16)), progress=False)
+    assert LeRobotDataset("local/out", root=tmp_path / "out")[0]["observation.images.cam_high"].shape == (
+        3,
+        10,
+        16,
+    )
     aloha_episode(tmp_path / "episode_1.hdf5", cameras=("cam_high",))
     with pytest.raises(ConversionError, match=r"episode_1.hdf5: no camera 'cam_low'"):
+        convert(ALOHA, tmp_path, tmp_path / "out2", progress=False)
+
+
+def test_a_truncated_file_is_refused_naming_it(tmp_path, aloha_episode):
+    path = tmp_path / "episode_0.hdf5"
+    aloha_episode(path)
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    with pytest.raises(ConversionError, match=r"episode_0.hdf5: (cannot be read as HDF5|not an HDF5 file)"):
         convert(ALOHA, tmp_path, tmp_path / "out", progress=False)
+
+
+def test_lite6_vectors_must_be_7d_and_other_datasets_cameras(tmp_path, lite6_episode):
+    lite6 = get_layout("lite6-hdf5")
+    for edit, message in [
+        (replace("qpos", np.zeros((10, 6))), r"'qpos' has shape \(10, 6\); expected \(T, 7\)"),
+        (
+            lambda f: f.create_dataset("notes", data=np.zeros(10)),
+            r"'notes' is \(10,\) float64; every dataset",
+        ),
+    ]:
+        lite6_episode(tmp_path / "episode_0.hdf5")
+        break_file(tmp_path / "episode_0.hdf5", edit)
+        with pytest.raises(ConversionError, match=message):
+            convert(lite6, tmp_path, tmp_path / "out", progress=False)
+
+
+def test_layouts_are_found_by_module():
+    from lerobot_meat.datasets.convert import layouts
+
+    assert list(layouts()) == ["aloha-hdf5", "lite6-hdf5"]
+    with pytest.raises(ValueError, match=r"layout must be one of \['aloha-hdf5', 'lite6-hdf5'\]"):
+        get_layout("robomimic")
 
 
 def test_an_existing_destination_is_kept_unless_overwrite(tmp_path, aloha_episode):

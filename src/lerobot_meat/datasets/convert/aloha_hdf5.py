@@ -5,12 +5,13 @@
     /observations/qvel           (T, S) float   -> observation.velocity (optional)
     /observations/effort         (T, S) float   -> observation.effort   (optional, real robots)
     /observations/images/<cam>   (T, H, W, 3) uint8, or with the root attribute `compress` true (ALOHA's
-                                 recorder): (T, N) uint8 JPEG bytes padded to N, with the lengths in
-    /compress_len                (C, T), one row per camera in the images group's (alphabetical) order
+                                 recorder): (T, N) uint8 JPEG bytes padded with zeros to N
+    /compress_len                (C, T) the JPEG lengths (written by ALOHA's recorder; not needed to read)
     root attribute `sim`         true for simulated episodes (the default rate is 50 Hz either way)
 
-Compressed frames are decoded with OpenCV, which returns the array that was encoded (channel order as
-recorded).
+Compressed frames are decoded from the whole padded buffer with OpenCV, as ACT's own loader does (the
+zeros after the JPEG's end are ignored, so the order of `/compress_len`'s rows does not matter); OpenCV
+returns the array that was encoded (channel order as recorded).
 """
 
 from collections.abc import Iterator
@@ -50,18 +51,23 @@ class AlohaHdf5(Layout):
             names = ["action", "observations/qpos", *(name for name in OPTIONAL if name in file)]
             vectors = {name: dataset(file, name, 2, "fiu") for name in names}
             images = file.get(IMAGES)
-            cameras = {name: node for name, node in (images.items() if images is not None else [])}
+            if images is not None and not isinstance(images, h5py.Group):
+                raise ConversionError(
+                    f"{path}: '{IMAGES}' is a dataset; expected a group with one per camera"
+                )
+            compressed = bool(file.attrs.get("compress", False))
+            cameras = {
+                name: dataset(file, f"{IMAGES}/{name}", 2 if compressed else 4, "u")
+                for name in (images if images is not None else [])
+            }
             length = same_length(file, {**vectors, **{f"{IMAGES}/{c}": n for c, n in cameras.items()}})
             for name, node in vectors.items():
                 finite(file, name, node[()])
-            compressed = bool(file.attrs.get("compress", False))
             shapes = {}
             for camera, node in cameras.items():
                 if compressed:
-                    dataset(file, f"{IMAGES}/{camera}", 2, "u")
-                    shapes[camera] = _decode_jpeg(path, camera, 0, self._jpeg(file, camera, 0)).shape
+                    shapes[camera] = _decode_jpeg(path, camera, 0, node[0]).shape
                 else:
-                    dataset(file, f"{IMAGES}/{camera}", 4, "u")
                     if node.shape[-1] != 3 or node.dtype != np.uint8:
                         raise ConversionError(
                             f"{path}: '{IMAGES}/{camera}' has shape {node.shape} {node.dtype}; expected "
@@ -91,7 +97,7 @@ class AlohaHdf5(Layout):
                 frame = {key: values[t].astype(np.float32) for key, values in vectors.items()}
                 for camera in cameras:
                     if compressed:
-                        image = _decode_jpeg(info.path, camera, t, self._jpeg(file, camera, t))
+                        image = _decode_jpeg(info.path, camera, t, file[f"{IMAGES}/{camera}"][t])
                     else:
                         image = file[f"{IMAGES}/{camera}"][t]
                     if image.shape != info.cameras[camera]:
@@ -101,14 +107,6 @@ class AlohaHdf5(Layout):
                         )
                     frame[camera] = image
                 yield frame
-
-    @staticmethod
-    def _jpeg(file, camera: str, t: int) -> np.ndarray:
-        buffer = file[f"{IMAGES}/{camera}"][t]
-        if "compress_len" in file:
-            row = list(file[IMAGES]).index(camera)
-            buffer = buffer[: int(file["compress_len"][row, t])]
-        return buffer
 
 
 def write_episode(
@@ -124,7 +122,8 @@ def write_episode(
 
     Args:
         action: (T, A); qpos, qvel: (T, S); images: camera -> (T, H, W, 3) uint8.
-        compress: JPEG-encode the frames (OpenCV), padded, with `/compress_len`, as ALOHA's recorder does.
+        compress: JPEG-encode the frames (OpenCV), padded, with `/compress_len` (one row per camera, in the
+            order of `images`), as ALOHA's recorder does.
 
     Returns:
         Camera -> the (T, H, W, 3) frames a reader gets back (the JPEG-decoded ones when compressed).
@@ -143,7 +142,7 @@ def write_episode(
         import cv2  # noqa: PLC0415
 
         file.attrs["compress"] = True
-        cameras = sorted(images)  # the order h5py lists the group in, which `compress_len` rows follow
+        cameras = list(images)
         encoded = {
             camera: [cv2.imencode(".jpg", frame)[1].ravel() for frame in images[camera]] for camera in cameras
         }

@@ -6,20 +6,20 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from lerobot_meat.datasets.convert import LAYOUTS, ConversionError, ConvertOptions, get_layout
+from lerobot_meat.datasets.convert import ConversionError, ConvertOptions, get_layout, layouts
 from lerobot_meat.datasets.convert.convert import convert
 
 
 def build_parser() -> argparse.ArgumentParser:
-    layouts = "\n".join(f"  {name:<12} {get_layout(name).description}" for name in LAYOUTS)
+    listing = "\n".join(f"  {name:<12} {layout.description}" for name, layout in layouts().items())
     parser = argparse.ArgumentParser(
         prog="lerobot-meat-convert",
         description="Convert demonstrations (one file per episode) into a LeRobotDataset for lerobot-train.",
-        epilog=f"layouts:\n{layouts}\n\nSRC is one episode file or a folder of them (natural order: "
+        epilog=f"layouts:\n{listing}\n\nSRC is one episode file or a folder of them (natural order: "
         "episode_2 before episode_10). docs/converters.md has the layouts in full.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("layout", choices=sorted(LAYOUTS), help="the source layout (see below)")
+    parser.add_argument("layout", choices=list(layouts()), help="the source layout (see below)")
     parser.add_argument("source", type=Path, help="an episode file or a folder of episode files")
     parser.add_argument("destination", type=Path, help="the LeRobotDataset root to write")
     parser.add_argument("--dataset.repo_id", dest="repo_id", default=None, help="default: local/<DST name>")
@@ -52,11 +52,8 @@ def options_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser)
         parser.error(f"--num-workers must be >= 0, got {args.num_workers}")
     cameras = None
     if args.cameras is not None:
-        cameras = (
-            ()
-            if args.cameras.strip().lower() == "none"
-            else tuple(c.strip() for c in args.cameras.split(",") if c)
-        )
+        names = [name.strip() for name in args.cameras.split(",")]
+        cameras = () if names == ["none"] else tuple(name for name in names if name)
     size = (args.image_height, args.image_width) if args.image_height is not None else None
     return ConvertOptions(cameras=cameras, image_size=size, fps=args.fps, task=args.task)
 

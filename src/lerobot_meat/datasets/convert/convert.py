@@ -44,8 +44,11 @@ class ConversionSummary:
         return {**asdict(self), "frames_per_second": self.frames_per_second}
 
 
-def check_episodes(infos: Sequence[EpisodeInfo], cameras: tuple[str, ...] | None) -> tuple[str, ...]:
-    """The cameras to write, after checking that every episode has them at one size and the same vectors."""
+def check_episodes(
+    infos: Sequence[EpisodeInfo], cameras: tuple[str, ...] | None, resized: bool = False
+) -> tuple[str, ...]:
+    """The cameras to write, after checking that every episode has them and the same vectors, and, unless
+    they are `resized` to one size, at one size."""
     first = infos[0]
     chosen = tuple(first.cameras) if cameras is None else tuple(cameras)
     unknown = [camera for camera in chosen if camera not in first.cameras]
@@ -59,7 +62,7 @@ def check_episodes(infos: Sequence[EpisodeInfo], cameras: tuple[str, ...] | None
         for camera in chosen:
             if camera not in info.cameras:
                 raise ConversionError(f"{info.path}: no camera '{camera}' (the first episode has it)")
-            if info.cameras[camera] != first.cameras[camera]:
+            if info.cameras[camera] != first.cameras[camera] and not resized:
                 raise ConversionError(
                     f"{info.path}: camera '{camera}' frames are {info.cameras[camera]}; {first.path}'s are "
                     f"{first.cameras[camera]} (every episode must have the same size; --image-height and "
@@ -77,22 +80,26 @@ def _resize(image: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
 
 
 def _episode_frames(layout: Layout, info: EpisodeInfo, cameras: tuple[str, ...], size) -> Iterator[dict]:
-    for frame in layout.frames(info, cameras):
-        for camera in cameras:
-            frame[IMAGE_KEY_PREFIX + camera] = _resize(frame.pop(camera), size)
-        yield frame
+    try:
+        for frame in layout.frames(info, cameras):
+            for camera in cameras:
+                frame[IMAGE_KEY_PREFIX + camera] = _resize(frame.pop(camera), size)
+            yield frame
+    except OSError as error:  # a read that fails in the middle of a file: h5py's message does not name it
+        raise ConversionError(f"{info.path}: reading failed ({error})") from error
 
 
 def _read_ahead(
     layout: Layout, infos: Sequence[EpisodeInfo], cameras: tuple[str, ...], size, workers: int
 ) -> Iterator[Iterator[dict]]:
     """Each episode's frames, in order; with `workers`, that many episodes are read and decoded ahead in
-    threads (HDF5 reads, JPEG decoding and resizing), so at most `workers` episodes wait in memory."""
+    threads (HDF5 reads, JPEG decoding and resizing): up to `workers` + 1 decoded episodes are in memory."""
     if workers <= 0:
         for info in infos:
             yield _episode_frames(layout, info, cameras, size)
         return
-    with ThreadPoolExecutor(max_workers=workers) as pool:
+    pool = ThreadPoolExecutor(max_workers=workers)
+    try:
         pending: list[Future] = []
         for info in infos:
             pending.append(pool.submit(lambda info=info: list(_episode_frames(layout, info, cameras, size))))
@@ -100,6 +107,9 @@ def _read_ahead(
                 yield iter(pending.pop(0).result())
         for future in pending:
             yield iter(future.result())
+    finally:
+        # On an error or an interrupt, do not decode the episodes still queued.
+        pool.shutdown(wait=False, cancel_futures=True)
 
 
 def convert(
@@ -131,7 +141,7 @@ def convert(
     infos = [
         layout.inspect(path) for path in tqdm(paths, desc="checking", unit="episode", disable=not progress)
     ]
-    cameras = check_episodes(infos, options.cameras)
+    cameras = check_episodes(infos, options.cameras, resized=options.image_size is not None)
     size = options.image_size
     features = layout.features(infos[0])
     for camera in cameras:

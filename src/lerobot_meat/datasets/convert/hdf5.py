@@ -16,7 +16,10 @@ def open_hdf5(path: Path) -> "h5py.File":
     """The file opened read-only, or a ConversionError if it is not an HDF5 file."""
     if not h5py.is_hdf5(path):
         raise ConversionError(f"{path}: not an HDF5 file")
-    return h5py.File(path, "r")
+    try:
+        return h5py.File(path, "r")
+    except OSError as error:  # e.g. a truncated file: h5py's message does not name it
+        raise ConversionError(f"{path}: cannot be read as HDF5 ({error})") from error
 
 
 def dataset(file: "h5py.File", name: str, ndim: int, kind: str) -> "h5py.Dataset":

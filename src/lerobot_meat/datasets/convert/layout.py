@@ -1,7 +1,7 @@
 """What a source layout is: how to find its episode files, check them, describe and read their frames.
 
 A layout module subclasses `Layout`; `convert.convert` does the rest (checks across episodes, features of the
-images, the LeRobotDataset writing), so adding a layout is one module and one entry in `LAYOUTS`.
+images, the LeRobotDataset writing), so adding a layout is one module (found by `layouts()`).
 """
 
 import abc

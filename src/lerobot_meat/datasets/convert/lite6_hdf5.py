@@ -31,14 +31,20 @@ class Lite6Hdf5(Layout):
     def inspect(self, path: Path) -> EpisodeInfo:
         with open_hdf5(path) as file:
             vectors = {name: dataset(file, name, 2, "fiu") for name in VECTORS}
-            cameras = {
-                name: node
-                for name, node in file.items()
-                if name not in VECTORS and getattr(node, "ndim", 0) == 4 and node.shape[-1] == 3
-            }
+            for name, node in vectors.items():
+                if node.shape[1:] != (len(NAMES),):
+                    raise ConversionError(
+                        f"{path}: '{name}' has shape {node.shape}; expected (T, {len(NAMES)}), {NAMES}"
+                    )
+            cameras = {name: node for name, node in file.items() if name not in VECTORS}
             for name, node in cameras.items():
-                if node.dtype != np.uint8:
-                    raise ConversionError(f"{path}: camera '{name}' has dtype {node.dtype}; expected uint8")
+                shape = getattr(node, "shape", None)
+                if shape is None or len(shape) != 4 or shape[-1] != 3 or node.dtype != np.uint8:
+                    found = "a group" if shape is None else f"{shape} {node.dtype}"
+                    raise ConversionError(
+                        f"{path}: '{name}' is {found}; every dataset besides {list(VECTORS)} must be a "
+                        "camera, (T, H, W, 3) uint8"
+                    )
             length = same_length(file, {**vectors, **cameras})
             for name, node in vectors.items():
                 finite(file, name, node[()])
