@@ -3,7 +3,6 @@
 # extra -> what it provides
 EXTRAS = {
     "aloha": "the ALOHA simulation (the aloha_fast env, scripted demonstrations)",
-    "bench": "LeRobot's Diffusion Policy for the benchmark",
 }
 
 

@@ -1,22 +1,16 @@
 """Writing a LeRobotDataset so that an interrupted run never leaves one that loads as complete.
 
-Used by every command that makes a dataset (the scripted recorder, the converters): the dataset is written
-to `<root>.partial` and renamed to `<root>` only once it is finalized; on any error or interrupt the partial
-directory is removed.
+Used by every command that makes a dataset (the scripted recorder, the converters), on top of
+`lerobot_meat.outputs.writing_directory`: the dataset is finalized before its directory is moved into place.
 """
 
 import contextlib
-import shutil
 from collections.abc import Iterator
 from pathlib import Path
 
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-
-def refuse_existing(root: Path, overwrite: bool, flag: str = "--overwrite") -> None:
-    """Raise FileExistsError for an existing `root` unless `overwrite`."""
-    if Path(root).exists() and not overwrite:
-        raise FileExistsError(f"{root} already exists; pass {flag} to replace it")
+from lerobot_meat.outputs import writing_directory
 
 
 @contextlib.contextmanager
@@ -48,48 +42,30 @@ def writing_dataset(
     Files the caller writes into `dataset.root` inside the block (e.g. a summary) move with it. An existing
     `root` is replaced only at that last step, so it survives a failed run.
     """
-    root = Path(root)
-    partial = root.with_name(root.name + ".partial")
-    shutil.rmtree(partial, ignore_errors=True)
-    dataset = None
-    try:
-        with quiet_datasets_progress():
-            dataset = LeRobotDataset.create(
-                repo_id,
-                fps=fps,
-                features=features,
-                root=partial,
-                robot_type=robot_type,
-                use_videos=use_videos,
-                image_writer_threads=image_writer_threads,
-            )
-            yield dataset
-            dataset.finalize()
-    except BaseException:
+    with writing_directory(root) as partial:
+        dataset = None
         try:
-            if dataset is not None:
-                # Close LeRobot's writers first: they flush buffered metadata when closed or collected,
-                # which would re-create files after the directory is removed.
-                dataset.clear_episode_buffer()
+            with quiet_datasets_progress():
+                dataset = LeRobotDataset.create(
+                    repo_id,
+                    fps=fps,
+                    features=features,
+                    root=partial,
+                    robot_type=robot_type,
+                    use_videos=use_videos,
+                    image_writer_threads=image_writer_threads,
+                )
+                yield dataset
                 dataset.finalize()
-        except Exception:  # the original error is the one to report
-            pass
-        finally:
-            del dataset
-            shutil.rmtree(partial, ignore_errors=True)
-        raise
-    _replace(root, partial)
-
-
-def _replace(root: Path, complete: Path) -> None:
-    """Move the complete dataset to `root`. An existing `root` is moved aside to `<root>.old` first and
-    removed last, so an interrupt at any point leaves a complete dataset, the old or the new one, under one of
-    the three names; a directory named `root` is always complete."""
-    if not root.exists():
-        complete.rename(root)
-        return
-    old = root.with_name(root.name + ".old")
-    shutil.rmtree(old, ignore_errors=True)
-    root.rename(old)
-    complete.rename(root)
-    shutil.rmtree(old)
+        except BaseException:
+            try:
+                if dataset is not None:
+                    # Close LeRobot's writers before `writing_directory` removes the directory: they flush
+                    # buffered metadata when closed or collected, which would re-create files after it.
+                    dataset.clear_episode_buffer()
+                    dataset.finalize()
+            except Exception:  # the original error is the one to report
+                pass
+            finally:
+                dataset = None  # collected now, not after the directory is gone
+            raise

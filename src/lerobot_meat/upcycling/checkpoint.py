@@ -1,12 +1,11 @@
 """Upcycle an ACT checkpoint directory or Hub repo id into a MEAT checkpoint directory."""
 
-import shutil
 from pathlib import Path
 
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.policies.act.modeling_act import ACTPolicy
 
-from lerobot_meat.datasets.writing import refuse_existing
+from lerobot_meat.outputs import refuse_existing, writing_directory
 from lerobot_meat.upcycling.upcycle import UpcyclingError, upcycle
 
 
@@ -36,17 +35,9 @@ def upcycle_checkpoint(
         raise UpcyclingError(f"{act_path} is a {config.type!r} checkpoint; upcycling needs an ACT checkpoint")
     act = ACTPolicy.from_pretrained(act_path, config=config)
     meat = upcycle(act, noise_std=noise_std, seed=seed, **meat_options)
-    partial = output_dir.with_name(output_dir.name + ".partial")
-    shutil.rmtree(partial, ignore_errors=True)
-    try:
+    with writing_directory(output_dir) as partial:
         meat.save_pretrained(partial)
         # ACT's processors and statistics, as trained: MEAT's processors are ACT's.
         for processor in make_pre_post_processors(config, pretrained_path=act_path):
             processor.save_pretrained(partial)
-    except BaseException:
-        shutil.rmtree(partial, ignore_errors=True)
-        raise
-    if output_dir.exists():
-        shutil.rmtree(output_dir)
-    partial.rename(output_dir)
     return output_dir

@@ -15,8 +15,9 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from lerobot_meat.datasets.convert.layout import ConversionError, ConvertOptions, EpisodeInfo, Layout
-from lerobot_meat.datasets.writing import refuse_existing, writing_dataset
+from lerobot_meat.datasets.writing import writing_dataset
 from lerobot_meat.observation import IMAGE_KEY_PREFIX
+from lerobot_meat.outputs import refuse_existing
 
 
 @dataclass(frozen=True)

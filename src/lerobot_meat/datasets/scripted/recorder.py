@@ -20,10 +20,11 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from tqdm import tqdm
 
 from lerobot_meat.datasets.scripted.policies import SCRIPTS, run_scripted_episode
-from lerobot_meat.datasets.writing import refuse_existing, writing_dataset
+from lerobot_meat.datasets.writing import writing_dataset
 from lerobot_meat.envs.aloha_fast import FastAlohaEnv
 from lerobot_meat.extras import missing_extra
 from lerobot_meat.observation import ENV_STATE_KEY, IMAGE_KEY_PREFIX, STATE_KEY, ObservationSpec
+from lerobot_meat.outputs import refuse_existing
 from lerobot_meat.tasks import TaskSpec, get_task
 
 try:

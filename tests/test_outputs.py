@@ -1,0 +1,30 @@
+"""Output directories are complete or absent: a failed write keeps the old one, a finished one replaces it."""
+
+import pytest
+
+from lerobot_meat.outputs import refuse_existing, writing_directory
+
+
+def test_a_failed_write_leaves_the_existing_output_and_no_partial(tmp_path):
+    root = tmp_path / "out"
+    root.mkdir()
+    (root / "old.txt").write_text("old")
+    with pytest.raises(KeyboardInterrupt), writing_directory(root) as partial:
+        partial.mkdir()
+        (partial / "new.txt").write_text("half")
+        raise KeyboardInterrupt
+    assert [p.name for p in tmp_path.iterdir()] == ["out"] and (root / "old.txt").read_text() == "old"
+
+
+def test_a_finished_write_replaces_the_output_and_cleans_up(tmp_path):
+    root = tmp_path / "out"
+    root.mkdir()
+    (root / "old.txt").write_text("old")
+    with writing_directory(root) as partial:
+        partial.mkdir()
+        (partial / "new.txt").write_text("new")
+        assert not (root / "new.txt").exists()  # nothing appears at root before the end
+    assert [p.name for p in tmp_path.iterdir()] == ["out"] and [p.name for p in root.iterdir()] == ["new.txt"]
+    with pytest.raises(FileExistsError, match="pass --overwrite"):
+        refuse_existing(root, overwrite=False)
+    refuse_existing(root, overwrite=True)
