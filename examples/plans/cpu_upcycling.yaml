@@ -37,6 +37,10 @@ eval:
 routing:
   enabled: true             # does routing specialize after upcycling, or stay near uniform?
   episodes: 5
+chunk_error:                # held-out L1 error by chunk position (docs/chunk_error.md): finer than 50 rollouts
+  enabled: true             # 20 scripted episodes of seeds 200000..200019, disjoint from training and eval
+  episodes: 20
+  seed: 200000
 policy_flags:               # the ACT runs' dims; the continuations keep their checkpoint's
   dim_model: 128
   n_heads: 4
