@@ -14,6 +14,8 @@ import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from helpers import DEPLOYMENT_PREFIX, LEROBOT_DEPLOYS_WITH_ROLLOUT, deploy_command, train_command
+from lerobot_meat.robots.lite6.arm import KEYS
+from lerobot_meat.robots.lite6.chopsticks import ChopsticksLayout, object_state_keys
 
 pytestmark = pytest.mark.slow
 BIN = Path(sys.executable).parent
@@ -26,13 +28,14 @@ DEMO_S = 21
 
 
 def robot(log: Path, model: str, seconds: float | None) -> list[str]:
-    """The simulated follower with the Chopsticks scene: a layout per `seconds`-long episode (None: one layout
-    while connected), a trial per layout logged to `log`."""
+    """The simulated follower with the Chopsticks scene and the rods' positions in its state: a layout per
+    `seconds`-long episode (None: one layout while connected), a trial per layout logged to `log`."""
     return [
         "--robot.type=lite6_follower",
         "--robot.backend=mujoco",
         f"--robot.cameras={CAMERAS}",
         "--robot.scene=chopsticks",
+        "--robot.scene_state=true",
         *([f"--robot.episode_time_s={seconds}"] if seconds is not None else []),
         "--robot.reset_time_s=0",
         f"--robot.trial_log={log}",
@@ -102,14 +105,20 @@ def test_record_with_the_scripted_leader_puts_both_chopsticks_in_the_cup_on_a_ne
     frames = dataset.hf_dataset.with_format("numpy")
     episode = np.asarray(frames["episode_index"])
     state, action = np.stack(frames["observation.state"]), np.stack(frames["action"])
+    assert dataset.meta.features["observation.state"]["names"] == [*KEYS, *object_state_keys()]
+    assert state.shape[1] == 19 and action.shape[1] == 7
     starts = [int(np.argmax(episode == e)) for e in range(2)]
     # Each episode starts at home with the gripper open: the follower reset the arm for the new layout.
     for start in starts:
         assert np.abs(state[start, :6] - [0, 0, 1.57, 0, 1.57, 0]).max() < 1e-3 and state[start, 6] == 0
     assert set(action[:, 6].tolist()) == {0.0, 1.0}  # the demonstrator grasped
-    # Another layout, another demonstration: the arm goes elsewhere three seconds in (over the first rod).
+    # Another layout, another demonstration: the arm goes elsewhere three seconds in (over the first rod),
+    # and the state says where that layout's rods are.
     over = [state[start + 3 * 20, :6] for start in starts]
     assert np.abs(over[0] - over[1]).max() > 0.05
+    for k, start in enumerate(starts):
+        centers = state[start, 7:].reshape(2, 2, 3).mean(axis=1)[:, :2]
+        assert centers == pytest.approx(np.asarray(ChopsticksLayout.sample(k).centers), abs=1e-3)
     image = dataset[starts[1]]["observation.images.front"]
     assert tuple(image.shape) == (3, 48, 64) and float(image.std()) > 0.01
 

@@ -136,6 +136,15 @@ class SceneState:
     rod_in_fingers: np.ndarray
     cup: np.ndarray
 
+    def object_values(self) -> dict[str, float]:
+        """The rods' axis end points as the follower's `scene_state` features (`object_state_keys` order)."""
+        return dict(zip(object_state_keys(), self.rod_ends.ravel().tolist(), strict=True))
+
+
+def object_state_keys() -> tuple[str, ...]:
+    """Names of the rods' axis end points, `rod_1.end0.x` .. `rod_2.end1.z`: the order of `rod_ends`."""
+    return tuple(f"{rod}.end{end}.{axis}" for rod in ROD_NAMES for end in (0, 1) for axis in "xyz")
+
 
 class ChopsticksScene:
     """The Chopsticks objects in a `Lite6Sim`: place a layout, read the `SceneState`.

@@ -26,7 +26,7 @@ import numpy as np
 from lerobot_meat.evaluation.chopsticks_stages import ChopsticksProgress, CupGeometry
 from lerobot_meat.evaluation.trials import Trial, append_trial
 from lerobot_meat.robots.lite6.arm import HOME
-from lerobot_meat.robots.lite6.chopsticks import CUP_HEIGHT, CUP_INNER_RADIUS, ChopsticksLayout
+from lerobot_meat.robots.lite6.chopsticks import CUP_HEIGHT, CUP_INNER_RADIUS, ChopsticksLayout, SceneState
 from lerobot_meat.robots.lite6.mjcf import TABLE_HEIGHT
 
 logger = logging.getLogger(__name__)
@@ -116,10 +116,13 @@ class ChopsticksEpisodes:
         logger.info("chopsticks episode %d: layout seed %d", self.episode, self.layout_seed)
         return True
 
-    def observe(self) -> None:
-        """Fold the scene's present state into the running episode's stage detection (after the physics)."""
+    def observe(self) -> SceneState:
+        """Fold the scene's present state into the running episode's stage detection (after the physics);
+        returns that state."""
+        state = self.scene.state()
         if self.phase == "episode" and self._progress is not None:
-            self._progress.update(self.scene.state())
+            self._progress.update(state)
+        return state
 
     def finish(self) -> EpisodeResult | None:
         """End the running episode (if any): log its stage and efforts, append its trial. Idempotent."""

@@ -41,6 +41,10 @@ class Lite6FollowerConfig(RobotConfig):
         trial_log: With a scene: append one trial per episode (stage, efforts) to this JSONL log, the format
             of `lerobot-meat-trials`.
         trial_model / trial_seed: The trials' model name and (training) seed.
+        scene_state: With a scene: also observe the rods' axis end points (world frame, metres) as 12 float
+            features, `rod_1.end0.x` .. `rod_2.end1.z`, which LeRobot puts into `observation.state` after
+            the arm's 7. Simulation only: it tells a state-only policy where the rods are, which on the
+            real arm only the cameras can.
     """
 
     backend: str = "xarm"
@@ -56,6 +60,7 @@ class Lite6FollowerConfig(RobotConfig):
     trial_log: Path | None = None
     trial_model: str = "MEAT"
     trial_seed: int = 0
+    scene_state: bool = False
 
     def __post_init__(self):
         super().__post_init__()
@@ -84,8 +89,11 @@ class Lite6FollowerConfig(RobotConfig):
 
     def _check_scene(self) -> None:
         if self.scene is None:
-            if self.trial_log is not None or self.episode_time_s is not None:
-                raise ValueError("`robot.trial_log` and `robot.episode_time_s` need `robot.scene=chopsticks`")
+            if self.trial_log is not None or self.episode_time_s is not None or self.scene_state:
+                raise ValueError(
+                    "`robot.trial_log`, `robot.episode_time_s` and `robot.scene_state` need "
+                    "`robot.scene=chopsticks`"
+                )
             return
         if self.scene not in SCENES:
             raise ValueError(f"`robot.scene` must be one of {list(SCENES)} or None, got {self.scene!r}")

@@ -1,7 +1,8 @@
 """The Lite 6 follower as a LeRobot `Robot`, driven by `lerobot-teleoperate` and `lerobot-record`.
 
 State and action are the paper's 7-d vectors (`joint1.pos` .. `joint6.pos` in radians, `gripper.pos` 0 open /
-1 closed), plus one (H, W, 3) image per camera. Every action passes `lite6.safety` before it reaches the arm,
+1 closed), plus one (H, W, 3) image per camera; the simulated Chopsticks scene can add its rods' positions to
+the state (`scene_state`). Every action passes `lite6.safety` before it reaches the arm,
 and `send_action` returns what was sent.
 """
 
@@ -16,6 +17,7 @@ from lerobot.utils.decorators import check_if_already_connected, check_if_not_co
 from lerobot_meat.robots.lite6 import arm
 from lerobot_meat.robots.lite6.backend import ArmBackend
 from lerobot_meat.robots.lite6.camera_config import Lite6SimCameraConfig
+from lerobot_meat.robots.lite6.chopsticks import object_state_keys
 from lerobot_meat.robots.lite6.safety import SafetyLimits, parse_action, safe_target
 from lerobot_meat.robots.lite6_follower.config_lite6_follower import Lite6FollowerConfig
 
@@ -66,7 +68,8 @@ class Lite6Follower(Robot):
     @cached_property
     def observation_features(self) -> dict[str, type | tuple]:
         images = {key: (cfg.height, cfg.width, 3) for key, cfg in self.config.cameras.items()}
-        return {**arm.features(), **images}
+        objects = dict.fromkeys(object_state_keys(), float) if self.config.scene_state else {}
+        return {**arm.features(), **objects, **images}
 
     @cached_property
     def action_features(self) -> dict[str, type]:
@@ -144,11 +147,12 @@ class Lite6Follower(Robot):
             self._end_effector_sent = None
             self.backend.write_end_effector(False)
         joints = self.backend.read_joints()
-        if self.episodes is not None:
-            self.episodes.observe()
+        scene = self.episodes.observe() if self.episodes is not None else None
         self.tracking.add(self._last_target, joints)
         state = arm.ArmState(joints=joints, end_effector=self.backend.read_end_effector())
         observation: dict = state.to_dict()
+        if self.config.scene_state:
+            observation.update(scene.object_values())
         for key, cam in self.cameras.items():
             observation[key] = cam.read_latest()
         return observation

@@ -1,0 +1,96 @@
+#!/usr/bin/env bash
+# Table 4 (Chopsticks) at CPU scale on the simulated Lite 6: ACT vs MEAT, several training seeds, through
+# LeRobot's own commands. State only: the arm's 7 values plus the rods' axis end points
+# (`--robot.scene_state=true`, simulation only), no camera: a 1 cm rod needs images large enough that
+# training a ResNet per run does not fit a CPU; docs/real_robot.md says what this does and does not test.
+#   BIN=.venv/bin bash examples/chopsticks_comparison.sh [record] [train] [deploy] [report]   (default: all)
+# Every step skips what is already complete and writes each result under a temporary name first, so an
+# interrupted step leaves nothing that looks finished; run it again to go on.
+set -euo pipefail
+BIN=${BIN:-.venv/bin}
+OUT=${OUT:-outputs/chopsticks_comparison}
+EPISODES=${EPISODES:-50}              # scripted demonstrations, layouts 0..EPISODES-1
+DEMO_SECONDS=${DEMO_SECONDS:-24}      # a scripted demonstration takes about 20.4 s
+STEPS=${STEPS:-2000}                  # training steps: the other CPU plans' (examples/plans)
+SEEDS=${SEEDS:-0 1 2}                 # training seeds
+MODELS=${MODELS:-act meat}
+TRIALS=${TRIALS:-20}                  # deployment trials per run, one layout each (the paper: 20)
+DEPLOY_SECONDS=${DEPLOY_SECONDS:-30}  # one trial's time limit
+DEPLOY_SEED=${DEPLOY_SEED:-1000}      # deployment layouts DEPLOY_SEED..: none was demonstrated
+STEPS_TO_RUN=("$@")
+[[ ${#STEPS_TO_RUN[@]} -gt 0 ]] || STEPS_TO_RUN=(record train deploy report)
+export HF_HUB_OFFLINE=1 MUJOCO_GL=${MUJOCO_GL:-egl} HF_HOME=${HF_HOME:-$OUT/hf_home}
+TASK="Pick up each chopstick and put it into the cup."
+
+wants() { [[ " ${STEPS_TO_RUN[*]} " == *" $1 "* ]]; }
+robot_flags() {  # ROBOT: the follower with the scene; $1 trial log, $2 model name, $3 seed, $4 episode length
+    ROBOT=(--robot.type=lite6_follower --robot.backend=mujoco --robot.scene=chopsticks --robot.scene_state=true
+        "--robot.trial_log=$1" "--robot.trial_model=$2" "--robot.trial_seed=$3" --robot.reset_time_s=0)
+    [[ -z ${4:-} ]] || ROBOT+=("--robot.episode_time_s=$4")
+}
+dataset_flags() {  # DATASET: $1 root, $2 repo id, $3 episodes, $4 seconds each
+    DATASET=("--dataset.root=$1" "--dataset.repo_id=$2" "--dataset.num_episodes=$3" "--dataset.episode_time_s=$4"
+        --dataset.fps=20 --dataset.reset_time_s=0 --dataset.push_to_hub=false --play_sounds=false
+        "--dataset.single_task=$TASK")
+}
+name() { case $1 in act) echo ACT ;; meat) echo MEAT ;; *) echo "$1" ;; esac; }
+
+if wants record && [[ ! -d $OUT/data ]]; then
+    echo "== recording $EPISODES scripted demonstrations"
+    rm -rf "$OUT/data.partial" "$OUT/demos.jsonl.partial"
+    robot_flags "$OUT/demos.jsonl.partial" scripted 0 "$DEMO_SECONDS"
+    dataset_flags "$OUT/data.partial" local/chopsticks "$EPISODES" "$DEMO_SECONDS"
+    "$BIN/lerobot-record" "${ROBOT[@]}" "${DATASET[@]}" --teleop.type=lite6_leader --teleop.backend=mujoco \
+        --teleop.end_effector_input=trajectory --teleop.script=chopsticks
+    mv "$OUT/demos.jsonl.partial" "$OUT/demos.jsonl" && mv "$OUT/data.partial" "$OUT/data"
+fi
+
+if wants train; then
+    for model in $MODELS; do for seed in $SEEDS; do
+        run=$OUT/train/$model/seed_$seed
+        [[ -d $run ]] && continue
+        echo "== training $model seed $seed for $STEPS steps"
+        rm -rf "$run.partial"
+        "$BIN/lerobot-train" --policy.type="$model" --dataset.repo_id=local/chopsticks --dataset.root="$OUT/data" \
+            --policy.dim_model=128 --policy.n_heads=4 --policy.dim_feedforward=512 --policy.n_encoder_layers=2 \
+            --policy.n_decoder_layers=2 --policy.n_vae_encoder_layers=2 --policy.chunk_size=20 \
+            --policy.n_action_steps=20 --policy.optimizer_lr=1e-4 --policy.pretrained_backbone_weights=null \
+            --policy.device=cpu --policy.push_to_hub=false --seed="$seed" --steps="$STEPS" --save_freq="$STEPS" \
+            --batch_size=16 --num_workers=0 --log_freq=100 --wandb.enable=false --output_dir="$run.partial"
+        mv "$run.partial" "$run"
+    done; done
+fi
+
+if wants deploy; then
+    # LeRobot 0.5+ deploys with lerobot-rollout, which drives the arm home between episodes outside the
+    # follower's layout schedule: one layout (and trial) per command there, all trials in one command here.
+    if [[ -x $BIN/lerobot-rollout ]]; then DEPLOY=("$BIN/lerobot-rollout" --strategy.type=episodic --fps=20) PREFIX=rollout
+    else DEPLOY=("$BIN/lerobot-record") PREFIX=eval; fi
+    for model in $MODELS; do for seed in $SEEDS; do
+        log=$OUT/trials/${model}_seed_$seed.jsonl
+        [[ -f $log ]] && continue
+        echo "== deploying $model seed $seed on $TRIALS layouts"
+        checkpoint=$OUT/train/$model/seed_$seed/checkpoints/last/pretrained_model
+        root=$OUT/deploy/$model/seed_$seed
+        mkdir -p "$OUT/trials" && rm -rf "$log.partial" "$root"
+        if [[ $PREFIX == rollout ]]; then
+            for ((k = 0; k < TRIALS; k++)); do
+                robot_flags "$log.partial" "$(name "$model")" "$seed" ""
+                dataset_flags "$root/$k" "local/${PREFIX}_chopsticks" 1 "$DEPLOY_SECONDS"
+                "${DEPLOY[@]}" "${ROBOT[@]}" --robot.scene_seed=$((DEPLOY_SEED + k)) --policy.path="$checkpoint" \
+                    "${DATASET[@]}"
+            done
+        else
+            robot_flags "$log.partial" "$(name "$model")" "$seed" "$DEPLOY_SECONDS"
+            dataset_flags "$root" "local/${PREFIX}_chopsticks" "$TRIALS" "$DEPLOY_SECONDS"
+            "${DEPLOY[@]}" "${ROBOT[@]}" --robot.scene_seed="$DEPLOY_SEED" --policy.path="$checkpoint" "${DATASET[@]}"
+        fi
+        mv "$log.partial" "$log"
+    done; done
+fi
+
+if wants report; then
+    cat "$OUT/demos.jsonl" "$OUT"/trials/*.jsonl > "$OUT/all_trials.jsonl"
+    "$BIN/lerobot-meat-trials" report --log "$OUT/all_trials.jsonl" --layout table4
+    "$BIN/lerobot-meat-trials" report --log "$OUT/all_trials.jsonl" --layout efforts
+fi
