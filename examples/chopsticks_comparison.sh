@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # Table 4 (Chopsticks) at CPU scale on the simulated Lite 6: ACT vs MEAT, several training seeds, through
-# LeRobot's own commands. State only: the arm's 7 values plus the rods' axis end points
-# (`--robot.scene_state=true`, simulation only), no camera: a 1 cm rod needs images large enough that
-# training a ResNet per run does not fit a CPU; docs/real_robot.md says what this does and does not test.
+# LeRobot's own commands (docs/real_robot.md, "ACT vs MEAT at CPU scale").
+# What the policies see: the arm's 7 values plus the rods' axis end points (`--robot.scene_state=true`,
+# simulation only) and one 24x32 front image. ACT needs an image or an environment state, and a robot's float
+# features all go into `observation.state`, so the image is the small one that keeps the ResNet cheap on a CPU.
 #   BIN=.venv/bin bash examples/chopsticks_comparison.sh [record] [train] [deploy] [report]   (default: all)
-# Every step skips what is already complete and writes each result under a temporary name first, so an
-# interrupted step leaves nothing that looks finished; run it again to go on.
+# Every stage skips what is complete, writes under a temporary name first and checks its counts before it
+# renames, so an interrupted stage leaves nothing that looks finished; run it again to go on. The settings are
+# stamped into $OUT/settings: going on with other settings is refused (use another OUT).
 set -euo pipefail
 BIN=${BIN:-.venv/bin}
 OUT=${OUT:-outputs/chopsticks_comparison}
@@ -17,23 +19,41 @@ MODELS=${MODELS:-act meat}
 TRIALS=${TRIALS:-20}                  # deployment trials per run, one layout each (the paper: 20)
 DEPLOY_SECONDS=${DEPLOY_SECONDS:-30}  # one trial's time limit
 DEPLOY_SEED=${DEPLOY_SEED:-1000}      # deployment layouts DEPLOY_SEED..: none was demonstrated
-STEPS_TO_RUN=("$@")
-[[ ${#STEPS_TO_RUN[@]} -gt 0 ]] || STEPS_TO_RUN=(record train deploy report)
+STAGES=("$@")
+[[ ${#STAGES[@]} -gt 0 ]] || STAGES=(record train deploy report)
+for stage in "${STAGES[@]}"; do
+    case $stage in record | train | deploy | report) ;;
+        *) echo "unknown stage '$stage': use record, train, deploy and/or report" >&2; exit 2 ;; esac
+done
 export HF_HUB_OFFLINE=1 MUJOCO_GL=${MUJOCO_GL:-egl} HF_HOME=${HF_HOME:-$OUT/hf_home}
 TASK="Pick up each chopstick and put it into the cup."
+CAMERAS='{front: {type: lite6_sim, width: 32, height: 24, fps: 20}}'
 
-wants() { [[ " ${STEPS_TO_RUN[*]} " == *" $1 "* ]]; }
-robot_flags() {  # ROBOT: the follower with the scene; $1 trial log, $2 model name, $3 seed, $4 episode length
-    ROBOT=(--robot.type=lite6_follower --robot.backend=mujoco --robot.scene=chopsticks --robot.scene_state=true
-        "--robot.trial_log=$1" "--robot.trial_model=$2" "--robot.trial_seed=$3" --robot.reset_time_s=0)
+mkdir -p "$OUT"
+settings="EPISODES=$EPISODES DEMO_SECONDS=$DEMO_SECONDS STEPS=$STEPS TRIALS=$TRIALS DEPLOY_SECONDS=$DEPLOY_SECONDS DEPLOY_SEED=$DEPLOY_SEED"
+if [[ -f $OUT/settings ]] && [[ $(cat "$OUT/settings") != "$settings" ]]; then
+    echo "$OUT was made with $(cat "$OUT/settings"), not $settings: use another OUT" >&2; exit 2
+fi
+echo "$settings" > "$OUT/settings"
+
+wants() { [[ " ${STAGES[*]} " == *" $1 "* ]]; }
+robot_flags() {  # ROBOT: the follower with the scene; $1 trial log, $2 model label, $3 seed, $4 episode length
+    ROBOT=(--robot.type=lite6_follower --robot.backend=mujoco "--robot.cameras=$CAMERAS" --robot.scene=chopsticks
+        --robot.scene_state=true "--robot.trial_log=$1" "--robot.trial_model=$2" "--robot.trial_seed=$3"
+        --robot.reset_time_s=0)
     [[ -z ${4:-} ]] || ROBOT+=("--robot.episode_time_s=$4")
 }
 dataset_flags() {  # DATASET: $1 root, $2 repo id, $3 episodes, $4 seconds each
     DATASET=("--dataset.root=$1" "--dataset.repo_id=$2" "--dataset.num_episodes=$3" "--dataset.episode_time_s=$4"
-        --dataset.fps=20 --dataset.reset_time_s=0 --dataset.push_to_hub=false --play_sounds=false
-        "--dataset.single_task=$TASK")
+        --dataset.fps=20 --dataset.reset_time_s=0 --dataset.video=false --dataset.push_to_hub=false
+        --play_sounds=false "--dataset.single_task=$TASK")
 }
-name() { case $1 in act) echo ACT ;; meat) echo MEAT ;; *) echo "$1" ;; esac; }
+model_label() { case $1 in act) echo ACT ;; meat) echo MEAT ;; *) echo "$1" ;; esac; }
+expect_lines() {  # $1 file, $2 count: a stage stopped early (from the keyboard, say) exits 0 with fewer
+    local lines
+    lines=$(wc -l < "$1")
+    [[ $lines -eq $2 ]] || { echo "$1 has $lines trials, not $2: not renamed, run the stage again" >&2; exit 1; }
+}
 
 if wants record && [[ ! -d $OUT/data ]]; then
     echo "== recording $EPISODES scripted demonstrations"
@@ -42,13 +62,15 @@ if wants record && [[ ! -d $OUT/data ]]; then
     dataset_flags "$OUT/data.partial" local/chopsticks "$EPISODES" "$DEMO_SECONDS"
     "$BIN/lerobot-record" "${ROBOT[@]}" "${DATASET[@]}" --teleop.type=lite6_leader --teleop.backend=mujoco \
         --teleop.end_effector_input=trajectory --teleop.script=chopsticks
-    mv "$OUT/demos.jsonl.partial" "$OUT/demos.jsonl" && mv "$OUT/data.partial" "$OUT/data"
+    expect_lines "$OUT/demos.jsonl.partial" "$EPISODES"
+    mv "$OUT/demos.jsonl.partial" "$OUT/demos.jsonl"
+    mv "$OUT/data.partial" "$OUT/data"
 fi
 
 if wants train; then
     for model in $MODELS; do for seed in $SEEDS; do
         run=$OUT/train/$model/seed_$seed
-        [[ -d $run ]] && continue
+        [[ ! -d $run ]] || continue
         echo "== training $model seed $seed for $STEPS steps"
         rm -rf "$run.partial"
         "$BIN/lerobot-train" --policy.type="$model" --dataset.repo_id=local/chopsticks --dataset.root="$OUT/data" \
@@ -67,30 +89,39 @@ if wants deploy; then
     if [[ -x $BIN/lerobot-rollout ]]; then DEPLOY=("$BIN/lerobot-rollout" --strategy.type=episodic --fps=20) PREFIX=rollout
     else DEPLOY=("$BIN/lerobot-record") PREFIX=eval; fi
     for model in $MODELS; do for seed in $SEEDS; do
-        log=$OUT/trials/${model}_seed_$seed.jsonl
-        [[ -f $log ]] && continue
+        run=$OUT/train/$model/seed_$seed
+        log=$run/trials.jsonl  # inside the run: retraining it (deleting the run) drops its trials too
+        [[ ! -f $log ]] || continue
         echo "== deploying $model seed $seed on $TRIALS layouts"
-        checkpoint=$OUT/train/$model/seed_$seed/checkpoints/last/pretrained_model
+        checkpoint=$run/checkpoints/last/pretrained_model
         root=$OUT/deploy/$model/seed_$seed
-        mkdir -p "$OUT/trials" && rm -rf "$log.partial" "$root"
+        rm -rf "$log.partial" "$root"
         if [[ $PREFIX == rollout ]]; then
             for ((k = 0; k < TRIALS; k++)); do
-                robot_flags "$log.partial" "$(name "$model")" "$seed" ""
+                robot_flags "$log.partial" "$(model_label "$model")" "$seed" ""
                 dataset_flags "$root/$k" "local/${PREFIX}_chopsticks" 1 "$DEPLOY_SECONDS"
                 "${DEPLOY[@]}" "${ROBOT[@]}" --robot.scene_seed=$((DEPLOY_SEED + k)) --policy.path="$checkpoint" \
                     "${DATASET[@]}"
             done
         else
-            robot_flags "$log.partial" "$(name "$model")" "$seed" "$DEPLOY_SECONDS"
+            robot_flags "$log.partial" "$(model_label "$model")" "$seed" "$DEPLOY_SECONDS"
             dataset_flags "$root" "local/${PREFIX}_chopsticks" "$TRIALS" "$DEPLOY_SECONDS"
             "${DEPLOY[@]}" "${ROBOT[@]}" --robot.scene_seed="$DEPLOY_SEED" --policy.path="$checkpoint" "${DATASET[@]}"
         fi
+        expect_lines "$log.partial" "$TRIALS"
         mv "$log.partial" "$log"
     done; done
 fi
 
 if wants report; then
-    cat "$OUT/demos.jsonl" "$OUT"/trials/*.jsonl > "$OUT/all_trials.jsonl"
+    logs=("$OUT/demos.jsonl")
+    for model in $MODELS; do for seed in $SEEDS; do
+        log=$OUT/train/$model/seed_$seed/trials.jsonl
+        [[ -f $log ]] || { echo "$log is missing: run the train and deploy stages first" >&2; exit 1; }
+        logs+=("$log")
+    done; done
+    cat "${logs[@]}" > "$OUT/all_trials.jsonl.partial"
+    mv "$OUT/all_trials.jsonl.partial" "$OUT/all_trials.jsonl"
     "$BIN/lerobot-meat-trials" report --log "$OUT/all_trials.jsonl" --layout table4
     "$BIN/lerobot-meat-trials" report --log "$OUT/all_trials.jsonl" --layout efforts
 fi

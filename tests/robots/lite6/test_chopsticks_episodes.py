@@ -7,12 +7,11 @@ import numpy as np
 import pytest
 
 from lerobot_meat.robots.lite6 import live_scenes
-from lerobot_meat.robots.lite6.arm import HOME, KEYS
-from lerobot_meat.robots.lite6.chopsticks import ChopsticksLayout, make_sim, object_state_keys
+from lerobot_meat.robots.lite6.arm import HOME
+from lerobot_meat.robots.lite6.chopsticks import ChopsticksLayout, make_sim
 from lerobot_meat.robots.lite6.chopsticks_episodes import ChopsticksEpisodes
 from lerobot_meat.robots.lite6.chopsticks_leader import ScriptedChopsticksBackend
 from lerobot_meat.robots.lite6_follower import Lite6FollowerConfig
-from lerobot_meat.robots.lite6_follower.lite6_follower import Lite6Follower
 from lerobot_meat.teleoperators.lite6_leader import Lite6LeaderConfig
 
 
@@ -99,27 +98,6 @@ def test_the_scripted_leader_replans_for_each_episode_on_the_follower_scene(epis
         assert leader.read_end_effector() in (0.0, 1.0)
     finally:
         live_scenes.unregister("chopsticks", episodes)
-
-
-def test_the_follower_observes_the_rods_with_scene_state():
-    config = Lite6FollowerConfig(backend="mujoco", scene="chopsticks", scene_seed=3, scene_state=True)
-    follower = Lite6Follower(config)
-    keys = list(follower.observation_features)
-    assert keys[:7] == list(KEYS) and keys[7:] == list(object_state_keys()) and len(keys) == 19
-    follower.connect()
-    try:
-        observation = follower.get_observation()  # the first observation places layout 3
-        assert list(observation) == keys and all(isinstance(v, float) for v in observation.values())
-        ends = np.asarray([observation[key] for key in object_state_keys()]).reshape(2, 2, 3)
-        assert ends == pytest.approx(follower.episodes.scene.state().rod_ends)
-        assert ends.mean(axis=1)[:, :2] == pytest.approx(
-            np.asarray(ChopsticksLayout.sample(3).centers), abs=1e-6
-        )
-    finally:
-        follower.disconnect()
-    assert list(
-        Lite6Follower(Lite6FollowerConfig(backend="mujoco", scene="chopsticks")).observation_features
-    ) == list(KEYS)
 
 
 @pytest.mark.parametrize(

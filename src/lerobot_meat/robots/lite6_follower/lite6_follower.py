@@ -147,12 +147,12 @@ class Lite6Follower(Robot):
             self._end_effector_sent = None
             self.backend.write_end_effector(False)
         joints = self.backend.read_joints()
-        scene = self.episodes.observe() if self.episodes is not None else None
+        scene_state = self.episodes.observe() if self.episodes is not None else None
         self.tracking.add(self._last_target, joints)
         state = arm.ArmState(joints=joints, end_effector=self.backend.read_end_effector())
         observation: dict = state.to_dict()
-        if self.config.scene_state:
-            observation.update(scene.object_values())
+        if self.config.scene_state:  # the config allows it only with a scene, hence with `episodes`
+            observation.update(scene_state.object_values())
         for key, cam in self.cameras.items():
             observation[key] = cam.read_latest()
         return observation
