@@ -45,8 +45,8 @@ robot_flags() {  # ROBOT: the follower with the scene; $1 trial log, $2 model la
 }
 dataset_flags() {  # DATASET: $1 root, $2 repo id, $3 episodes, $4 seconds each
     DATASET=("--dataset.root=$1" "--dataset.repo_id=$2" "--dataset.num_episodes=$3" "--dataset.episode_time_s=$4"
-        --dataset.fps=20 --dataset.reset_time_s=0 --dataset.video=false --dataset.push_to_hub=false
-        --play_sounds=false "--dataset.single_task=$TASK")
+        --dataset.fps=20 --dataset.reset_time_s=0 --dataset.push_to_hub=false --play_sounds=false
+        "--dataset.single_task=$TASK")  # images as video: LeRobot 0.4's --dataset.video=false drops cameras
 }
 model_label() { case $1 in act) echo ACT ;; meat) echo MEAT ;; *) echo "$1" ;; esac; }
 expect_lines() {  # $1 file, $2 count: a stage stopped early (from the keyboard, say) exits 0 with fewer
@@ -63,6 +63,15 @@ if wants record && [[ ! -d $OUT/data ]]; then
     "$BIN/lerobot-record" "${ROBOT[@]}" "${DATASET[@]}" --teleop.type=lite6_leader --teleop.backend=mujoco \
         --teleop.end_effector_input=trajectory --teleop.script=chopsticks
     expect_lines "$OUT/demos.jsonl.partial" "$EPISODES"
+    "$BIN/python" - "$OUT/data.partial/meta/info.json" "$EPISODES" <<'EOF'
+import json, sys
+info = json.load(open(sys.argv[1]))
+shapes = {key: tuple(feature["shape"]) for key, feature in info["features"].items()}
+expected = {"observation.state": (19,), "action": (7,), "observation.images.front": (24, 32, 3)}
+wrong = {key: shapes.get(key) for key, shape in expected.items() if shapes.get(key) != shape}
+if wrong or info["total_episodes"] != int(sys.argv[2]):
+    sys.exit(f"{sys.argv[1]}: {info['total_episodes']} episodes, features {wrong} (expected {expected})")
+EOF
     mv "$OUT/demos.jsonl.partial" "$OUT/demos.jsonl"
     mv "$OUT/data.partial" "$OUT/data"
 fi
@@ -74,6 +83,7 @@ if wants train; then
         echo "== training $model seed $seed for $STEPS steps"
         rm -rf "$run.partial"
         "$BIN/lerobot-train" --policy.type="$model" --dataset.repo_id=local/chopsticks --dataset.root="$OUT/data" \
+            --dataset.video_backend=pyav \
             --policy.dim_model=128 --policy.n_heads=4 --policy.dim_feedforward=512 --policy.n_encoder_layers=2 \
             --policy.n_decoder_layers=2 --policy.n_vae_encoder_layers=2 --policy.chunk_size=20 \
             --policy.n_action_steps=20 --policy.optimizer_lr=1e-4 --policy.pretrained_backbone_weights=null \
