@@ -142,8 +142,12 @@ class SceneState:
 
 
 def object_state_keys() -> tuple[str, ...]:
-    """Names of the rods' axis end points, `rod_1.end0.x` .. `rod_2.end1.z`: the order of `rod_ends`."""
-    return tuple(f"{rod}.end{end}.{axis}" for rod in ROD_NAMES for end in (0, 1) for axis in "xyz")
+    """Names of the rods' axis end points, `rod_1.end0_x.pos` .. `rod_2.end1_z.pos`, in `rod_ends` order.
+
+    The `.pos` suffix is LeRobot's for position features: LeRobot 0.5+'s `lerobot-rollout` passes a robot's
+    float observations to the policy only when they end in `.pos` or `.vel`.
+    """
+    return tuple(f"{rod}.end{end}_{axis}.pos" for rod in ROD_NAMES for end in (0, 1) for axis in "xyz")
 
 
 class ChopsticksScene:

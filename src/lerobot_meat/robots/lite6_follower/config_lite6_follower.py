@@ -42,9 +42,9 @@ class Lite6FollowerConfig(RobotConfig):
             of `lerobot-meat-trials`.
         trial_model / trial_seed: The trials' model name and (training) seed.
         scene_state: With a scene: also observe the rods' axis end points (world frame, metres) as 12 float
-            features, `rod_1.end0.x` .. `rod_2.end1.z`, which LeRobot puts into `observation.state` after
-            the arm's 7. Simulation only: it tells a state-only policy where the rods are, which on the
-            real arm only the cameras can.
+            features, `rod_1.end0_x.pos` .. `rod_2.end1_z.pos`, which LeRobot puts into
+            `observation.state` after the arm's 7. Simulation only: it tells a policy where the rods are,
+            which on the real arm only the cameras can.
     """
 
     backend: str = "xarm"
