@@ -19,6 +19,7 @@ MODELS=${MODELS:-act meat}
 TRIALS=${TRIALS:-20}                  # deployment trials per run, one layout each (the paper: 20)
 DEPLOY_SECONDS=${DEPLOY_SECONDS:-30}  # one trial's time limit
 DEPLOY_SEED=${DEPLOY_SEED:-1000}      # deployment layouts DEPLOY_SEED..: none was demonstrated
+ROUTING_EPISODES=${ROUTING_EPISODES:-5}  # demonstrations replayed for MEAT's routing report (the plans' 5)
 STAGES=("$@")
 [[ ${#STAGES[@]} -gt 0 ]] || STAGES=(record train deploy report)
 for stage in "${STAGES[@]}"; do
@@ -134,4 +135,16 @@ if wants report; then
     mv "$OUT/all_trials.jsonl.partial" "$OUT/all_trials.jsonl"
     "$BIN/lerobot-meat-trials" report --log "$OUT/all_trials.jsonl" --layout table4
     "$BIN/lerobot-meat-trials" report --log "$OUT/all_trials.jsonl" --layout efforts
+    # MEAT's routing on the demonstrations, against their grasp-cycle phases (reach/hold for each rod): the
+    # recording has no phase column, the gripper's open/close switches mark the phases.
+    for seed in $SEEDS; do
+        [[ " $MODELS " == *" meat "* ]] || break
+        routing=$OUT/routing/meat/seed_$seed
+        [[ ! -f $routing/table3.json ]] || continue
+        rm -rf "$routing.partial"
+        "$BIN/lerobot-meat-routing" --policy.path="$OUT/train/meat/seed_$seed/checkpoints/last/pretrained_model" \
+            --dataset.root="$OUT/data" --dataset.repo_id=local/chopsticks --dataset.gripper_phases \
+            --dataset.video_backend=pyav --episodes="$ROUTING_EPISODES" --output-dir="$routing.partial" --no-progress
+        mv "$routing.partial" "$routing"
+    done
 fi

@@ -148,6 +148,26 @@ def test_cli_dataset_replay_with_a_comparison(checkpoints, tmp_path, assert_mode
     assert (out / "report.md").stat().st_size > 0
 
 
+def test_gripper_phases_on_a_state_without_a_gripper_is_one_clear_line(checkpoints, tmp_path):
+    from lerobot_meat.routing.cli import main
+
+    dataset, meat, _ = checkpoints
+    with pytest.raises(SystemExit) as raised:
+        main(
+            [
+                f"--policy.path={meat}",
+                "--dataset.repo_id=local/phases",
+                f"--dataset.root={dataset}",
+                "--dataset.gripper_phases",
+                f"--output-dir={tmp_path / 'out'}",
+                "--no-progress",
+            ]
+        )
+    message = str(raised.value)
+    assert "'gripper.pos'" in message and "observation.state" in message and "\n" not in message, message
+    assert not (tmp_path / "out").exists()  # refused before anything was written
+
+
 @pytest.mark.slow
 def test_cli_short_sim_rollout(checkpoints, tmp_path, assert_model_report):
     _, meat, _ = checkpoints

@@ -63,6 +63,18 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="comma-separated names of the phase labels 0, 1, ...",
     )
+    parser.add_argument(
+        "--dataset.gripper_phases",
+        dest="gripper_phases",
+        action="store_true",
+        help="no phase column: label frames by the gripper's grasp cycles (reach_1, hold_1, reach_2, ...)",
+    )
+    parser.add_argument(
+        "--dataset.video_backend",
+        dest="video_backend",
+        default=None,
+        help="video decoder of a dataset with videos: pyav or torchcodec (default: LeRobot's)",
+    )
     # `--env.<field>=<value>` flags (default: DEFAULT_ENV_FLAGS) are not argparse options:
     # `parse_env_config` hands them to draccus.
     parser.add_argument(
@@ -121,6 +133,8 @@ def _collect(loaded, args):
             batch_size=args.batch_size,
             phase_column=args.phase_column,
             phase_names=names,
+            gripper_phases=args.gripper_phases,
+            video_backend=args.video_backend,
             hidden_samples=args.hidden_samples,
             seed=args.seed,
             progress_bar=not args.no_progress,
@@ -216,7 +230,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         except sources.PolicyPathError as error:
             raise SystemExit(f"lerobot-meat-routing: --policy.path / --compare: {error}") from None
         label = _label(loaded, requested, list(models))
-        recorder, source_info = _collect(loaded, args)
+        try:
+            recorder, source_info = _collect(loaded, args)
+        except ValueError as error:  # a dataset flag that does not fit the dataset
+            raise SystemExit(f"lerobot-meat-routing: {error}") from None
         records = recorder.records()
         model_dir = output_dir / report.slug(label) if args.compare else output_dir
         result = report.write_report(

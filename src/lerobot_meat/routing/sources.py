@@ -16,6 +16,7 @@ import torch
 from torch import Tensor, nn
 from tqdm.auto import tqdm
 
+from lerobot_meat.routing.gripper_phases import gripper_cycle_names, gripper_cycle_phases, gripper_index
 from lerobot_meat.routing.recorder import RoutingRecorder, StepContext
 from lerobot_meat.tasks import find_task
 
@@ -129,9 +130,11 @@ def replay_dataset(
     batch_size: int = 8,
     phase_column: str | None = None,
     phase_names: Sequence[str] | None = None,
+    gripper_phases: bool = False,
     hidden_samples: int = 2000,
     seed: int = 0,
     progress_bar: bool = True,
+    video_backend: str | None = None,
 ) -> tuple[RoutingRecorder, dict]:
     """Run the policy on every frame of some dataset episodes and record its routing.
 
@@ -147,23 +150,35 @@ def replay_dataset(
         batch_size: frames per forward pass.
         phase_column: per-frame label column (default: the first of PHASE_COLUMNS present, else none).
         phase_names: names of the label values (default: the feature's `names` when it lists them).
+        gripper_phases: label frames by the gripper's grasp cycles instead (`gripper_phases.py`), for a
+            dataset without a phase column; `observation.state` must name a `gripper.pos`.
         hidden_samples: tokens per layer whose hidden states are kept.
+        video_backend: LeRobotDataset's video decoder ("pyav", "torchcodec"; default LeRobot's).
 
     Returns:
         The recorder (hooks already removed) and a dict describing the source.
+
+    Raises:
+        ValueError: `gripper_phases` together with `phase_column`, or without a `gripper.pos` in the state.
     """
     from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 
+    if gripper_phases and phase_column:
+        raise ValueError(f"gripper_phases replaces a phase column: pass one, not {phase_column!r} too")
     meta = LeRobotDatasetMetadata(repo_id, root=root)
     episode_ids = select_episodes(meta.total_episodes, episodes)
-    dataset = LeRobotDataset(repo_id, root=root, episodes=episode_ids)
-    column = find_phase_column(dataset.features, phase_column)
+    dataset = LeRobotDataset(repo_id, root=root, episodes=episode_ids, video_backend=video_backend)
+    column = None if gripper_phases else find_phase_column(dataset.features, phase_column)
     if phase_names is None and column is not None:
         phase_names = phase_names_of(dataset.features[column], column)
     # Only the index columns are read here (no image decoding) to pick the first `max_steps` frames.
     table = dataset.hf_dataset.select_columns(["frame_index"]).with_format("numpy")[:]
     frame_of = np.asarray(table["frame_index"]).reshape(-1)
     rows = np.flatnonzero(frame_of < max_steps) if max_steps else np.arange(len(frame_of))
+    labels = None
+    if gripper_phases:
+        labels = _gripper_phase_labels(dataset)[rows]
+        phase_names = gripper_cycle_names(int(labels.max()) + 1 if labels.size else 0)
     lengths = {int(e): int(meta.episodes[int(e)]["length"]) for e in episode_ids}
 
     policy = loaded.policy
@@ -171,11 +186,16 @@ def replay_dataset(
         torch.utils.data.Subset(dataset, rows.tolist()), batch_size=batch_size, shuffle=False, num_workers=0
     )
     recorder = RoutingRecorder(policy, hidden_samples=hidden_samples, seed=seed, phase_names=phase_names)
+    done = 0  # frames replayed so far: the loader keeps the order of `rows`
     with recorder, torch.no_grad():
         for batch in tqdm(loader, desc=f"replay {repo_id}", unit="batch", disable=not progress_bar):
             n_frames = len(batch["frame_index"])
             states = batch.get("observation.state")
-            phases = batch[column].reshape(n_frames, -1)[:, 0] if column else torch.full((n_frames,), -1)
+            if labels is not None:
+                phases = torch.from_numpy(labels[done : done + n_frames])
+            else:
+                phases = batch[column].reshape(n_frames, -1)[:, 0] if column else torch.full((n_frames,), -1)
+            done += n_frames
             contexts = [
                 StepContext(
                     episode=int(batch["episode_index"][i]),
@@ -196,9 +216,22 @@ def replay_dataset(
         "root": None if root is None else str(root),
         "episodes": episode_ids,
         "frames": int(len(rows)),
-        "phase_column": column,
+        "phase_column": "gripper cycles" if gripper_phases else column,
     }
     return recorder, info
+
+
+def _gripper_phase_labels(dataset) -> np.ndarray:
+    """(N,) the grasp-cycle phase of each of the dataset's frames, episode by episode (no image decoding)."""
+    index = gripper_index(dataset.features["observation.state"].get("names"))
+    table = dataset.hf_dataset.select_columns(["episode_index", "observation.state"]).with_format("numpy")[:]
+    episode_of = np.asarray(table["episode_index"]).reshape(-1)
+    closure = np.stack(table["observation.state"])[:, index]
+    labels = np.zeros(len(episode_of), dtype=np.int64)
+    for episode in np.unique(episode_of):
+        frames = np.flatnonzero(episode_of == episode)
+        labels[frames] = gripper_cycle_phases(closure[frames])
+    return labels
 
 
 class _RecordingPolicy(nn.Module):

@@ -1,7 +1,7 @@
 """Chopsticks on the simulated Lite 6 through LeRobot's own commands, as subprocesses: `lerobot-record` with
 the scripted leader, `lerobot-train --policy.type=meat` on the demos, its deployment (`lerobot-record
 --policy.path`, or `lerobot-rollout` on LeRobot 0.5+) logging a trial per episode, `lerobot-meat-trials
-report` printing Table 4."""
+report` printing Table 4, and `lerobot-meat-routing` replaying the demos against their grasp-cycle phases."""
 
 import json
 import os
@@ -157,3 +157,25 @@ def test_meat_trained_on_the_demos_is_deployed_and_scored_as_table4(demos, tmp_p
         tmp_path,
     )
     assert "chopsticks: 1st Locate" in report and "| MEAT |" in report and "MEAT chopsticks 2" in report
+
+    # The recording has no phase column: the routing report labels its frames by the gripper's grasp cycles.
+    routing = tmp_path / "routing"
+    run(
+        [
+            str(BIN / "lerobot-meat-routing"),
+            f"--policy.path={checkpoint}",
+            f"--dataset.root={demos / 'demos'}",
+            "--dataset.repo_id=local/chopsticks",
+            "--dataset.gripper_phases",
+            "--dataset.video_backend=pyav",
+            "--episodes=2",
+            f"--output-dir={routing}",
+            "--no-progress",
+        ],
+        tmp_path,
+    )
+    metrics = json.loads((routing / "metrics.json").read_text())
+    # At least the first rod was put in each demonstration: reached for, held, let go.
+    assert metrics["phase_names"][:3] == ["reach_1", "hold_1", "reach_2"]
+    usage = json.loads((routing / "usage_by_phase.json").read_text())
+    assert {row["phase_name"] for row in usage} == set(metrics["phase_names"])
