@@ -19,7 +19,8 @@ MODELS=${MODELS:-act meat}
 TRIALS=${TRIALS:-20}                  # deployment trials per run, one layout each (the paper: 20)
 DEPLOY_SECONDS=${DEPLOY_SECONDS:-30}  # one trial's time limit
 DEPLOY_SEED=${DEPLOY_SEED:-1000}      # deployment layouts DEPLOY_SEED..: none was demonstrated
-ROUTING_EPISODES=${ROUTING_EPISODES:-5}  # demonstrations replayed for MEAT's routing report (the plans' 5)
+ROUTING_EPISODES=${ROUTING_EPISODES:-5}  # demos replayed for MEAT's routing (the plans' 5); a report that
+                                         # exists is kept: delete $OUT/routing to redo it with another count
 STAGES=("$@")
 [[ ${#STAGES[@]} -gt 0 ]] || STAGES=(record train deploy report)
 for stage in "${STAGES[@]}"; do
@@ -137,14 +138,14 @@ if wants report; then
     "$BIN/lerobot-meat-trials" report --log "$OUT/all_trials.jsonl" --layout efforts
     # MEAT's routing on the demonstrations, against their grasp-cycle phases (reach/hold for each rod): the
     # recording has no phase column, the gripper's open/close switches mark the phases.
-    for seed in $SEEDS; do
-        [[ " $MODELS " == *" meat "* ]] || break
+    if [[ " $MODELS " == *" meat "* ]]; then for seed in $SEEDS; do
         routing=$OUT/routing/meat/seed_$seed
         [[ ! -f $routing/table3.json ]] || continue
         rm -rf "$routing.partial"
         "$BIN/lerobot-meat-routing" --policy.path="$OUT/train/meat/seed_$seed/checkpoints/last/pretrained_model" \
             --dataset.root="$OUT/data" --dataset.repo_id=local/chopsticks --dataset.gripper_phases \
             --dataset.video_backend=pyav --episodes="$ROUTING_EPISODES" --output-dir="$routing.partial" --no-progress
+        rm -rf "$routing"
         mv "$routing.partial" "$routing"
-    done
+    done; fi
 fi

@@ -2,6 +2,7 @@
 commands that train one on a recording and deploy it on a robot."""
 
 import sys
+from collections.abc import Callable
 from importlib.metadata import version
 from pathlib import Path
 
@@ -28,11 +29,17 @@ TINY_POLICY_FLAGS = [
 
 
 def write_tiny_dataset(
-    root: Path, n_episodes: int = 2, episode_length: int = 20, seed: int = 0, phases: list[str] | None = None
+    root: Path,
+    n_episodes: int = 2,
+    episode_length: int = 20,
+    seed: int = 0,
+    phases: list[str] | None = None,
+    gripper: Callable[[int, int], float] | None = None,
 ) -> Path:
     """A real LeRobotDataset (images in parquet, no video) with one top camera and 14-d state/action.
 
     With `phases`, frames also get a `phase_index` column (names = `phases`) that walks through them in order.
+    With `gripper`, the state's last entry is named `gripper.pos` and is `gripper(episode, frame)`.
     """
     rng = np.random.default_rng(seed)
     features = {
@@ -44,12 +51,15 @@ def write_tiny_dataset(
         "observation.state": {"dtype": "float32", "shape": (STATE_DIM,), "names": None},
         "action": {"dtype": "float32", "shape": (STATE_DIM,), "names": None},
     }
+    if gripper:
+        names = [f"joint{i}.pos" for i in range(1, STATE_DIM)] + ["gripper.pos"]
+        features["observation.state"]["names"] = names
     if phases:
         features["phase_index"] = {"dtype": "int64", "shape": (1,), "names": list(phases)}
     dataset = LeRobotDataset.create(
         repo_id="local/tiny", fps=50, features=features, root=root, use_videos=False
     )
-    for _ in range(n_episodes):
+    for episode in range(n_episodes):
         for t in range(episode_length):
             frame = {
                 "observation.images.top": rng.integers(0, 256, IMAGE_SHAPE, dtype=np.uint8),
@@ -59,6 +69,8 @@ def write_tiny_dataset(
             }
             if phases:
                 frame["phase_index"] = np.array([t * len(phases) // episode_length])
+            if gripper:
+                frame["observation.state"][-1] = gripper(episode, t)
             dataset.add_frame(frame)
         dataset.save_episode()
     dataset.finalize()

@@ -148,6 +148,39 @@ def test_cli_dataset_replay_with_a_comparison(checkpoints, tmp_path, assert_mode
     assert (out / "report.md").stat().st_size > 0
 
 
+def test_gripper_phases_label_every_replayed_frame_of_the_chosen_episodes(checkpoints, tmp_path):
+    from lerobot_meat.routing import sources
+
+    # Episode 0 grasps at frames 2-5, episode 1 at frames 4-6 and again from frame 9 on.
+    closed = {0: range(2, 6), 1: [*range(4, 7), *range(9, 12)]}
+    root = write_tiny_dataset(
+        tmp_path / "gripper", n_episodes=2, episode_length=12, gripper=lambda e, t: float(t in closed[e])
+    )
+    loaded = sources.load_policy(str(checkpoints[1]))
+    recorder, info = sources.replay_dataset(
+        loaded,
+        "local/tiny",
+        root,
+        episodes=[1],
+        max_steps=10,
+        batch_size=4,
+        gripper_phases=True,
+        progress_bar=False,
+    )
+    records = recorder.records()
+    assert records.episode.tolist() == [1] * 10 and records.step.tolist() == list(range(10))
+    assert records.phase.tolist() == [0, 0, 0, 0, 1, 1, 1, 2, 2, 3]
+    assert records.phase_names == ["reach_1", "hold_1", "reach_2", "hold_2"]
+    assert info["phase_source"] == "gripper cycles"
+    with pytest.raises(sources.DatasetFlagError, match="leave out the phase column"):
+        sources.replay_dataset(loaded, "local/tiny", root, gripper_phases=True, phase_column="phase_index")
+    wide = write_tiny_dataset(
+        tmp_path / "wide", n_episodes=1, episode_length=3, gripper=lambda e, t: 100.0 * t
+    )
+    with pytest.raises(sources.DatasetFlagError, match=r"in \[0, 1\].*got values in \[0, 200\]"):
+        sources.replay_dataset(loaded, "local/tiny", wide, gripper_phases=True, progress_bar=False)
+
+
 def test_gripper_phases_on_a_state_without_a_gripper_is_one_clear_line(checkpoints, tmp_path):
     from lerobot_meat.routing.cli import main
 

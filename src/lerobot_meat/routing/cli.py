@@ -67,11 +67,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--dataset.gripper_phases",
         dest="gripper_phases",
         action="store_true",
-        help="no phase column: label frames by the gripper's grasp cycles (reach_1, hold_1, reach_2, ...)",
+        help="no phase column: label frames by the grasp cycles of observation.state's gripper.pos "
+        "(0 open, 1 closed): reach_1, hold_1, reach_2, ...",
     )
     parser.add_argument(
         "--dataset.video_backend",
         dest="video_backend",
+        choices=("pyav", "torchcodec", "video_reader"),
         default=None,
         help="video decoder of a dataset with videos: pyav or torchcodec (default: LeRobot's)",
     )
@@ -232,7 +234,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         label = _label(loaded, requested, list(models))
         try:
             recorder, source_info = _collect(loaded, args)
-        except ValueError as error:  # a dataset flag that does not fit the dataset
+        except sources.DatasetFlagError as error:
             raise SystemExit(f"lerobot-meat-routing: {error}") from None
         records = recorder.records()
         model_dir = output_dir / report.slug(label) if args.compare else output_dir

@@ -1,7 +1,7 @@
 """Phase labels from the gripper's grasp cycles, for datasets without a phase column (a robot's recordings).
 
 A pick-and-place demonstration alternates between reaching for an object with the gripper open and holding
-it closed until it is released at the goal: frame t's phase is the number of open/close switches before it,
+it closed until it is released at the goal: frame t's phase is the number of open/close switches up to t,
 named `reach_1`, `hold_1`, `reach_2`, `hold_2`, ... So the Chopsticks demonstrations (one grasp per rod) get
 reach/hold phases for each rod, then `reach_3` for the time after the second release.
 """
@@ -19,7 +19,7 @@ def gripper_cycle_phases(closure: np.ndarray, threshold: float = 0.5) -> np.ndar
         threshold: above it the gripper counts as closed.
 
     Returns:
-        (T,) int64: 0 before the first closing, then one more at each switch between open and closed.
+        (T,) int64: 0 until the first closing, then one more from each switch between open and closed on.
     """
     closed = np.asarray(closure, dtype=float).reshape(-1) > threshold
     switches = np.concatenate([[closed[0]] if closed.size else [], closed[1:] != closed[:-1]])

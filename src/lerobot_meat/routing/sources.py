@@ -16,7 +16,12 @@ import torch
 from torch import Tensor, nn
 from tqdm.auto import tqdm
 
-from lerobot_meat.routing.gripper_phases import gripper_cycle_names, gripper_cycle_phases, gripper_index
+from lerobot_meat.routing.gripper_phases import (
+    GRIPPER_KEY,
+    gripper_cycle_names,
+    gripper_cycle_phases,
+    gripper_index,
+)
 from lerobot_meat.routing.recorder import RoutingRecorder, StepContext
 from lerobot_meat.tasks import find_task
 
@@ -40,6 +45,10 @@ class LoadedPolicy:
 
 class PolicyPathError(ValueError):
     """A `--policy.path` that is not a MEAT checkpoint; the message is one line that says why."""
+
+
+class DatasetFlagError(ValueError):
+    """Dataset options that do not fit the dataset or each other; the message is one line that says why."""
 
 
 def _looks_like_hub_id(path: str) -> bool:
@@ -99,7 +108,7 @@ def find_phase_column(features: dict, requested: str | None = None) -> str | Non
     """The dataset feature holding per-frame phase labels: `requested`, else the first of PHASE_COLUMNS."""
     if requested:
         if requested not in features:
-            raise ValueError(f"dataset has no column {requested!r}; it has {sorted(features)}")
+            raise DatasetFlagError(f"dataset has no column {requested!r}; it has {sorted(features)}")
         return requested
     return next((name for name in PHASE_COLUMNS if name in features), None)
 
@@ -159,12 +168,15 @@ def replay_dataset(
         The recorder (hooks already removed) and a dict describing the source.
 
     Raises:
-        ValueError: `gripper_phases` together with `phase_column`, or without a `gripper.pos` in the state.
+        DatasetFlagError: `gripper_phases` together with `phase_column` or `phase_names`, or on a state
+            without a `gripper.pos` in [0, 1].
     """
     from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 
-    if gripper_phases and phase_column:
-        raise ValueError(f"gripper_phases replaces a phase column: pass one, not {phase_column!r} too")
+    if gripper_phases and (phase_column or phase_names):
+        raise DatasetFlagError(
+            "gripper phases are labelled and named by the grasp cycles: leave out the phase column/names"
+        )
     meta = LeRobotDatasetMetadata(repo_id, root=root)
     episode_ids = select_episodes(meta.total_episodes, episodes)
     dataset = LeRobotDataset(repo_id, root=root, episodes=episode_ids, video_backend=video_backend)
@@ -177,7 +189,10 @@ def replay_dataset(
     rows = np.flatnonzero(frame_of < max_steps) if max_steps else np.arange(len(frame_of))
     labels = None
     if gripper_phases:
-        labels = _gripper_phase_labels(dataset)[rows]
+        try:
+            labels = _gripper_phase_labels(dataset)[rows]
+        except ValueError as error:
+            raise DatasetFlagError(str(error)) from None
         phase_names = gripper_cycle_names(int(labels.max()) + 1 if labels.size else 0)
     lengths = {int(e): int(meta.episodes[int(e)]["length"]) for e in episode_ids}
 
@@ -216,17 +231,27 @@ def replay_dataset(
         "root": None if root is None else str(root),
         "episodes": episode_ids,
         "frames": int(len(rows)),
-        "phase_column": "gripper cycles" if gripper_phases else column,
+        "phase_column": column,
+        "phase_source": "gripper cycles" if gripper_phases else ("column" if column else None),
     }
     return recorder, info
 
 
 def _gripper_phase_labels(dataset) -> np.ndarray:
-    """(N,) the grasp-cycle phase of each of the dataset's frames, episode by episode (no image decoding)."""
+    """(N,) the grasp-cycle phase of each of the dataset's frames, episode by episode (no image decoding).
+
+    Raises:
+        ValueError: no `gripper.pos` in `observation.state`, or one outside [0, 1] (0 open, 1 closed).
+    """
     index = gripper_index(dataset.features["observation.state"].get("names"))
     table = dataset.hf_dataset.select_columns(["episode_index", "observation.state"]).with_format("numpy")[:]
     episode_of = np.asarray(table["episode_index"]).reshape(-1)
     closure = np.stack(table["observation.state"])[:, index]
+    if closure.size and (closure.min() < 0 or closure.max() > 1):
+        raise ValueError(
+            f"gripper phases need observation.state's {GRIPPER_KEY!r} in [0, 1] (0 open, 1 closed), "
+            f"got values in [{closure.min():.3g}, {closure.max():.3g}]"
+        )
     labels = np.zeros(len(episode_of), dtype=np.int64)
     for episode in np.unique(episode_of):
         frames = np.flatnonzero(episode_of == episode)
