@@ -30,6 +30,7 @@ eval:
   batch_size: 10
   seed: 100000
   env_type: aloha_fast
+  every: 1000               # also the checkpoint halfway: is ACT still rising at the end?
   env_flags:
     visualization_height: 240
     visualization_width: 320
