@@ -30,10 +30,13 @@ eval:
   batch_size: 10
   seed: 100000
   env_type: aloha_fast
-  every: 1000               # also the checkpoint halfway: is ACT still rising at the end?
   env_flags:
     visualization_height: 240
     visualization_width: 320
+chunk_error:               # held-out L1 error by chunk position (docs/chunk_error.md) on 20 scripted
+  enabled: true            # episodes of seeds 200000..200019, recorded with the same camera
+  episodes: 20
+  seed: 200000
 routing:
   enabled: true             # usage_by_role.csv holds the encoder's image tokens apart from latent / state
   episodes: 5
