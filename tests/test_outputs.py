@@ -2,7 +2,7 @@
 
 import pytest
 
-from lerobot_meat.outputs import refuse_existing, writing_directory
+from lerobot_meat.outputs import OutputInUseError, refuse_existing, writing_directory
 
 
 def test_a_failed_write_leaves_the_existing_output_and_no_partial(tmp_path):
@@ -28,3 +28,20 @@ def test_a_finished_write_replaces_the_output_and_cleans_up(tmp_path):
     with pytest.raises(FileExistsError, match="pass --overwrite"):
         refuse_existing(root, overwrite=False)
     refuse_existing(root, overwrite=True)
+
+
+def test_a_second_writer_of_the_same_output_is_refused_and_the_first_one_finishes(tmp_path):
+    root = tmp_path / "out"
+    with writing_directory(root) as partial:
+        partial.mkdir()
+        (partial / "first.txt").write_text("first")
+        refused = pytest.raises(OutputInUseError, match=r"out is being written by another process")
+        with refused, writing_directory(root):
+            pass
+        assert (partial / "first.txt").exists()  # the refused writer did not clear it
+        with writing_directory(tmp_path / "other") as other:  # another output is not blocked
+            other.mkdir()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["other", "out"]
+    assert [p.name for p in root.iterdir()] == ["first.txt"]
+    with writing_directory(root) as partial:  # the lock is released at the end
+        partial.mkdir()

@@ -4,9 +4,13 @@ checkpoint uses, so an interrupted or failed run never leaves one that looks com
 The output is written to `<root>.partial` and moved to `<root>` only once the writer is done. An existing
 `<root>` is moved aside to `<root>.old` at that last step and removed after, so it survives a failed run, and
 a directory named `<root>` is always complete.
+
+One writer per root at a time: a second one (say, two harness processes recording the same dataset) would
+delete and refill the first one's `<root>.partial` under it, so it is refused while `<root>.lock` is held.
 """
 
 import contextlib
+import os
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -18,25 +22,64 @@ def refuse_existing(root: Path, overwrite: bool, flag: str = "--overwrite") -> N
         raise FileExistsError(f"{root} already exists; pass {flag} to replace it")
 
 
+class OutputInUseError(RuntimeError):
+    """Another process is writing the same output directory."""
+
+
+@contextlib.contextmanager
+def exclusive_writer(root: Path) -> Iterator[None]:
+    """Hold `<root>.lock` for the block, or raise OutputInUseError at once if another writer holds it.
+
+    The lock is an advisory `flock`: the kernel releases it when its holder exits, crashed or not, so a dead
+    writer never blocks the next one. Where `fcntl` is missing (Windows) nothing is locked.
+    """
+    try:
+        import fcntl  # noqa: PLC0415
+    except ImportError:
+        yield
+        return
+    lock = root.with_name(root.name + ".lock")
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise OutputInUseError(
+                f"{root} is being written by another process (it holds {lock}); "
+                "wait for it to finish or stop it"
+            ) from None
+        try:
+            yield
+        finally:
+            # Unlinked while still held: a writer that opened the old file fails its non-blocking lock, and
+            # one that comes later locks a new file.
+            lock.unlink(missing_ok=True)
+    finally:
+        os.close(fd)
+
+
 @contextlib.contextmanager
 def writing_directory(root: Path) -> Iterator[Path]:
     """The `<root>.partial` directory to write into: moved to `root` if the block ends normally, else removed.
 
-    The directory itself is not created (writers such as `LeRobotDataset.create` want to create it).
+    The directory itself is not created (writers such as `LeRobotDataset.create` want to create it). Raises
+    OutputInUseError while another process writes the same `root`.
     """
     root = Path(root)
     partial = root.with_name(root.name + ".partial")
-    shutil.rmtree(partial, ignore_errors=True)
-    try:
-        yield partial
-    except BaseException:
+    with exclusive_writer(root):
         shutil.rmtree(partial, ignore_errors=True)
-        raise
-    if not root.exists():
+        try:
+            yield partial
+        except BaseException:
+            shutil.rmtree(partial, ignore_errors=True)
+            raise
+        if not root.exists():
+            partial.rename(root)
+            return
+        old = root.with_name(root.name + ".old")
+        shutil.rmtree(old, ignore_errors=True)
+        root.rename(old)
         partial.rename(root)
-        return
-    old = root.with_name(root.name + ".old")
-    shutil.rmtree(old, ignore_errors=True)
-    root.rename(old)
-    partial.rename(root)
-    shutil.rmtree(old)
+        shutil.rmtree(old)
