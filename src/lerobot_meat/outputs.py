@@ -6,7 +6,8 @@ The output is written to `<root>.partial` and moved to `<root>` only once the wr
 a directory named `<root>` is always complete.
 
 One writer per root at a time: a second one (say, two harness processes recording the same dataset) would
-delete and refill the first one's `<root>.partial` under it, so it is refused while `<root>.lock` is held.
+delete and refill the first one's `<root>.partial` under it, so it is refused while `<root>.partial.lock` is
+held.
 """
 
 import contextlib
@@ -28,7 +29,7 @@ class OutputInUseError(RuntimeError):
 
 @contextlib.contextmanager
 def exclusive_writer(root: Path) -> Iterator[None]:
-    """Hold `<root>.lock` for the block, or raise OutputInUseError at once if another writer holds it.
+    """Hold `<root>.partial.lock` for the block, or raise OutputInUseError at once if another writer holds it.
 
     The lock is an advisory `flock`: the kernel releases it when its holder exits, crashed or not, so a dead
     writer never blocks the next one. Where `fcntl` is missing (Windows) nothing is locked.
@@ -38,7 +39,8 @@ def exclusive_writer(root: Path) -> Iterator[None]:
     except ImportError:
         yield
         return
-    lock = root.with_name(root.name + ".lock")
+    # Not `<root>.lock`: the Ray executor holds that one around the whole recording command.
+    lock = root.with_name(root.name + ".partial.lock")
     lock.parent.mkdir(parents=True, exist_ok=True)
     fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
     try:
