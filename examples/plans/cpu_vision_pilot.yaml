@@ -3,8 +3,8 @@
 # scaled x3) plus robot state, no object pose; ResNet18 from random weights (no ImageNet weights offline).
 # The encoder then routes 4 x 5 = 20 image-feature tokens per frame besides the latent and state tokens.
 #   .venv/bin/python -m lerobot_meat.experiments run examples/plans/cpu_vision_pilot.yaml
-# train.steps is the state-only plans' value, not yet chosen by measurement: the pilot must first show
-# ACT clearly above zero on Touch / Lift (run ACT seed 0 alone, raise the steps if it stays at zero).
+# train.steps: the state-only plans' 2000 already takes ACT seed 0 well above zero on Touch and Lift
+# (docs/results.md, "Image pilot"), so it stays.
 name: cpu_vision_pilot
 description: ACT vs MEAT from the top camera at 120x160 + robot state, scripted Transfer Cube, CPU scale
 output_dir: outputs/experiments/cpu_vision_pilot
