@@ -45,3 +45,31 @@ def test_a_second_writer_of_the_same_output_is_refused_and_the_first_one_finishe
     assert [p.name for p in root.iterdir()] == ["first.txt"]
     with writing_directory(root) as partial:  # the lock is released at the end
         partial.mkdir()
+
+
+def test_a_writer_that_locked_a_file_just_unlinked_takes_the_lock_again(tmp_path, monkeypatch):
+    """The race a finishing writer leaves: B opens the lock file, the holder unlinks it, C creates and locks a
+    new one, and only then does B's lock call run, on the unlinked file. B must see C's lock, not its own."""
+    import fcntl
+    import os
+
+    root = tmp_path / "out"
+    lock = tmp_path / "out.partial.lock"
+    real_flock = fcntl.flock
+    holder_of_the_new_file = []
+
+    def flock_after_a_replacement(fd, operation):
+        if not holder_of_the_new_file:
+            lock.unlink()
+            new_fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+            real_flock(new_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            holder_of_the_new_file.append(new_fd)
+        real_flock(fd, operation)
+
+    monkeypatch.setattr(fcntl, "flock", flock_after_a_replacement)
+    try:
+        with pytest.raises(OutputInUseError, match="out is being written"), writing_directory(root):
+            pass
+    finally:
+        os.close(holder_of_the_new_file[0])
+    assert not root.exists()

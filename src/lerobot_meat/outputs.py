@@ -27,6 +27,35 @@ class OutputInUseError(RuntimeError):
     """Another process is writing the same output directory."""
 
 
+def _lock_the_current_file(lock: Path, root: Path) -> int:
+    """A descriptor of the file now at `lock`, holding its `flock`; raise OutputInUseError if it is held.
+
+    A finishing writer unlinks the file while it still holds it, so a descriptor opened just before that can
+    get the lock of a file no longer at `lock` while a later writer locks a new one there: the lock is kept
+    only if the locked file is still the one at the path, else it is taken again.
+    """
+    import fcntl  # noqa: PLC0415
+
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise OutputInUseError(
+                f"{root} is being written by another process (it holds {lock}); "
+                "wait for it to finish or stop it"
+            ) from None
+        locked = os.fstat(fd)
+        try:
+            current = os.stat(lock)
+        except FileNotFoundError:
+            current = None
+        if current is not None and (current.st_dev, current.st_ino) == (locked.st_dev, locked.st_ino):
+            return fd
+        os.close(fd)
+
+
 @contextlib.contextmanager
 def exclusive_writer(root: Path) -> Iterator[None]:
     """Hold `<root>.partial.lock` for the block, or raise OutputInUseError at once if another writer holds it.
@@ -35,29 +64,19 @@ def exclusive_writer(root: Path) -> Iterator[None]:
     writer never blocks the next one. Where `fcntl` is missing (Windows) nothing is locked.
     """
     try:
-        import fcntl  # noqa: PLC0415
+        import fcntl  # noqa: F401, PLC0415
     except ImportError:
         yield
         return
     # Not `<root>.lock`: the Ray executor holds that one around the whole recording command.
     lock = root.with_name(root.name + ".partial.lock")
     lock.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+    fd = _lock_the_current_file(lock, root)
     try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise OutputInUseError(
-                f"{root} is being written by another process (it holds {lock}); "
-                "wait for it to finish or stop it"
-            ) from None
-        try:
-            yield
-        finally:
-            # Unlinked while still held: a writer that opened the old file fails its non-blocking lock, and
-            # one that comes later locks a new file.
-            lock.unlink(missing_ok=True)
+        yield
     finally:
+        # Unlinked while still held, so no stale lock file is left beside the output.
+        lock.unlink(missing_ok=True)
         os.close(fd)
 
 
