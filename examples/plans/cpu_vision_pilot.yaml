@@ -3,7 +3,7 @@
 # scaled x3) plus robot state, no object pose; ResNet18 from random weights (no ImageNet weights offline).
 # The encoder then routes 4 x 5 = 20 image-feature tokens per frame besides the latent and state tokens.
 #   .venv/bin/python -m lerobot_meat.experiments run examples/plans/cpu_vision_pilot.yaml
-# train.steps: the state-only plans' 2000 already takes ACT seed 0 well above zero on Touch and Lift
+# train.steps: the state-only plans' 2000 already takes ACT well above zero on Touch and Lift in both seeds
 # (docs/results.md, "Image pilot"), so it stays.
 name: cpu_vision_pilot
 description: ACT vs MEAT from the top camera at 120x160 + robot state, scripted Transfer Cube, CPU scale
