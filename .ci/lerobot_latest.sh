@@ -1,15 +1,16 @@
 #!/usr/bin/env bash
-# The project's whole test suite (slow tests included) against the newest LeRobot 0.6.x on Python 3.13.
+# The project's whole test suite (slow tests included) against the newest LeRobot line (0.7.x) on Python 3.13.
 #
 # LeRobot 0.5+ needs Python >= 3.12; this Debian 12 machine has 3.11. So this script builds (once) a
-# Debian trixie chroot (Python 3.13) with a venv holding lerobot 0.6.x + the ALOHA simulation stack,
+# Debian trixie chroot (Python 3.13) with a venv holding that LeRobot + the ALOHA simulation stack,
 # then copies the checkout under test into it and runs pytest there with that venv.
 #
 # Usage (as root):   .ci/lerobot_latest.sh [REPO_CHECKOUT]     (default: the repository this script is in)
 # Environment:
 #   LEROBOT_LATEST_ROOT   the chroot (default /var/cache/lerobot-meat/trixie); must lie outside the checkout
 #   LEROBOT_LATEST_REBUILD=1   rebuild the chroot even if it is complete
-#   DEBIAN_MIRROR         debootstrap's mirror (default Debian's)
+#   DEBIAN_MIRROR         debootstrap's mirror (default: the first Debian archive in this machine's apt sources,
+#                         else debootstrap's own default)
 #   PYTEST_ARGS           extra pytest arguments (default none: the whole suite)
 #
 # Re-running is safe: stale mounts under the root are unmounted first; a root without the completion
@@ -32,7 +33,18 @@ ROOT=$(realpath -m "${LEROBOT_LATEST_ROOT:-/var/cache/lerobot-meat/trixie}")
 for r in "$REPO" "$SCRIPT_REPO"; do
     case "$ROOT/" in "$r"/*) die "LEROBOT_LATEST_ROOT ($ROOT) must not lie inside the checkout $r" ;; esac
 done
-MIRROR=${DEBIAN_MIRROR:-http://deb.debian.org/debian}
+# The mirror this machine's apt already uses (deb822 `URIs:` or one-line `deb URL suite`), never a host named here.
+host_debian_mirror() {
+    local f
+    for f in /etc/apt/sources.list.d/*.sources; do
+        [[ -f $f ]] && awk '/^URIs:/ { for (i = 2; i <= NF; i++) if ($i !~ /security/) print $i }' "$f"
+    done
+    if [[ -f /etc/apt/sources.list ]]; then
+        awk '$1 == "deb" { u = ($2 ~ /^\[/ ? $3 : $2); if (u !~ /security/) print u }' /etc/apt/sources.list
+    fi
+    return 0
+}
+MIRROR=${DEBIAN_MIRROR:-$(host_debian_mirror | sed -n 1p)}
 MARKER=$ROOT/.lerobot-meat-complete
 OWNED=$ROOT/.lerobot-meat-owned  # written before debootstrap: only a directory with it is ever removed
 VENV=/opt/lerobot-venv           # inside the chroot
@@ -46,8 +58,10 @@ APT_PACKAGES=(
     # (llvmpipe) driver; without --install-recommends neither comes with libegl1.
     libegl-mesa0 libgl1-mesa-dri
 )
-# 0.6.1 has these extras (and `evaluation` = PyAV for lerobot-eval); `aloha` is left out: see below.
-LEROBOT_SPEC='lerobot[training,core_scripts,dataset,evaluation,diffusion]>=0.6,<0.7'
+# The LeRobot line under test: the next line is added here (and in pyproject.toml's markers), nowhere else.
+# 0.7's extras are spelled with dashes; `evaluation` = PyAV for lerobot-eval, `remote` = Zenoh for
+# lerobot-policy-server / --inference.type=remote, `peft` for LoRA. `aloha` is left out: see below.
+LEROBOT_SPEC='lerobot[training,core-scripts,dataset,evaluation,diffusion,remote,peft]>=0.7,<0.8'
 # dm-control 1.0.41 declares `labmaze`, which has no Python 3.13 wheel and does not build from source. labmaze is
 # only imported by dm_control.locomotion (maze arenas); gym-aloha uses dm_control.mujoco, dm_control.rl.control
 # and dm_control.suite, which never import it (checked below: `import labmaze` fails, the ALOHA tasks still
@@ -60,11 +74,11 @@ SIM_DEPS=(
 )
 # The plugin's own runtime dependencies and the dev tools the suite uses (pip resolves the plugin's declared
 # dependencies again when it installs the checkout below; these make the cached venv hold them already).
-PLUGIN_DEPS=(matplotlib scikit-learn tqdm psutil pyyaml scipy pytest ruff)
+PLUGIN_DEPS=(matplotlib scikit-learn tqdm psutil pyyaml scipy pytest pytest-xdist ruff build twine)
 # The optional extras the suite tests (kitchen, robomimic, lite6, ray; their pins as in pyproject.toml), with
 # MuJoCo held at the simulation stack's version: robosuite's range would otherwise move it.
 EXTRA_DEPS=(gymnasium-robotics==1.4.2 'minari[hdf5]==0.5.4' robosuite==1.5.1 'opencv-python<5'
-    xarm-python-sdk==1.18.4 'ray[default]>=2.40' 'virtualenv<21' mujoco==3.8.1)
+    xarm-python-sdk==1.18.4 'ray[default]>=2.40' mujoco==3.8.1)
 SPEC_HASH=$(printf '%s\n' 1 "${APT_PACKAGES[@]}" "$LEROBOT_SPEC" "${SIM_NO_DEPS[@]}" "${SIM_DEPS[@]}" \
     "${PLUGIN_DEPS[@]}" "${EXTRA_DEPS[@]}" | sha256sum | cut -c1-16)
 
@@ -148,8 +162,8 @@ else
     t=$SECONDS
     mkdir -p "$ROOT"
     touch "$OWNED"
-    log "debootstrap --variant=minbase trixie (mirror $MIRROR)"
-    debootstrap --variant=minbase trixie "$ROOT" "$MIRROR" >"$ROOT.debootstrap.log" 2>&1 ||
+    log "debootstrap --variant=minbase trixie (mirror: ${MIRROR:-the default})"
+    debootstrap --variant=minbase trixie "$ROOT" ${MIRROR:+"$MIRROR"} >"$ROOT.debootstrap.log" 2>&1 ||
         { tail -20 "$ROOT.debootstrap.log"; die "debootstrap failed (log: $ROOT.debootstrap.log)"; }
     PHASE[debootstrap]=$((SECONDS - t))
     log "debootstrap done in ${PHASE[debootstrap]}s"
@@ -245,13 +259,13 @@ rm -rf --one-file-system "$ROOT$WORK" "$ROOT/tmp/pytest-of-root"  # the last run
 mkdir -p "$ROOT$WORK"
 tar -C "$REPO" --exclude=./.venv --exclude='__pycache__' --exclude=.pytest_cache --exclude=.ruff_cache \
     --exclude='*.egg-info' --exclude=./outputs --exclude=./build --exclude=./dist -cf - . | tar -C "$ROOT$WORK" -xf -
-# As a user on 0.6 installs it: with its declared dependencies resolved against the LeRobot 0.6 already
+# As a user installs it: with its declared dependencies resolved against the LeRobot already
 # there (a wrong declaration fails here), without the `aloha` extra (labmaze; installed above by hand).
 log "pip install -e . (dependencies resolved); pip check for lerobot-policy-meat:"
 in_chroot sh -c "cd $WORK && $VENV/bin/python -m pip install -q --no-build-isolation -e ."
 check=$(in_chroot "$VENV/bin/python" -m pip check || true)
 if grep -i 'policy.meat' <<<"$check" | sed 's/^/    /'; then
-    die "the plugin's declared dependencies are not met beside LeRobot 0.6"
+    die "the plugin's declared dependencies are not met beside the LeRobot under test"
 fi
 echo "    (nothing missing)"
 log "HF_HUB_OFFLINE=1 MUJOCO_GL=egl python -m pytest -q ${PYTEST_ARGS:-}"

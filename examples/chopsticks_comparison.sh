@@ -10,6 +10,8 @@
 # stamped into $OUT/settings: going on with other settings is refused (use another OUT).
 set -euo pipefail
 BIN=${BIN:-.venv/bin}
+# The flag that keeps lerobot-train off experiment trackers: `--wandb.*` or `--trackio.*`, per LeRobot line.
+read -ra TRACKING_OFF <<<"$("$BIN/python" -c 'from lerobot_meat.compat import tracking_off_flags; print(*tracking_off_flags())')"
 OUT=${OUT:-outputs/chopsticks_comparison}
 EPISODES=${EPISODES:-50}              # scripted demonstrations, layouts 0..EPISODES-1
 DEMO_SECONDS=${DEMO_SECONDS:-24}      # a scripted demonstration takes about 20.4 s
@@ -90,7 +92,7 @@ if wants train; then
             --policy.n_decoder_layers=2 --policy.n_vae_encoder_layers=2 --policy.chunk_size=20 \
             --policy.n_action_steps=20 --policy.optimizer_lr=1e-4 --policy.pretrained_backbone_weights=null \
             --policy.device=cpu --policy.push_to_hub=false --seed="$seed" --steps="$STEPS" --save_freq="$STEPS" \
-            --batch_size=16 --num_workers=0 --log_freq=100 --wandb.enable=false --output_dir="$run.partial"
+            --batch_size=16 --num_workers=0 --log_freq=100 "${TRACKING_OFF[@]}" --output_dir="$run.partial"
         mv "$run.partial" "$run"
     done; done
 fi

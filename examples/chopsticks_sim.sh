@@ -7,6 +7,8 @@
 # recording's episode schedule from them to place a new layout per episode.
 set -euo pipefail
 BIN=${BIN:-.venv/bin}
+# The flag that keeps lerobot-train off experiment trackers: `--wandb.*` or `--trackio.*`, per LeRobot line.
+read -ra TRACKING_OFF <<<"$("$BIN/python" -c 'from lerobot_meat.compat import tracking_off_flags; print(*tracking_off_flags())')"
 OUT=${OUT:-outputs/chopsticks_sim}
 EPISODES=${EPISODES:-4}                # scripted demonstrations (the paper: 50 real ones)
 SECONDS_PER_EPISODE=${SECONDS_PER_EPISODE:-22}  # a scripted demonstration takes about 20.4 s
@@ -43,7 +45,7 @@ rm -rf "$OUT/train"
     --policy.n_encoder_layers=2 --policy.n_decoder_layers=2 --policy.n_vae_encoder_layers=2 \
     --policy.chunk_size=20 --policy.n_action_steps=20 --policy.pretrained_backbone_weights=null \
     --policy.device=cpu --policy.push_to_hub=false --steps="$STEPS" --save_freq="$STEPS" --log_freq=10 \
-    --batch_size=8 --num_workers=0 --wandb.enable=false --output_dir="$OUT/train"
+    --batch_size=8 --num_workers=0 "${TRACKING_OFF[@]}" --output_dir="$OUT/train"
 
 echo "== 3/4 deploying the checkpoint on $DEPLOY_EPISODES new layouts"
 rm -rf "$OUT/eval" "$OUT/trials.jsonl"

@@ -6,6 +6,8 @@
 # rendering; this is what makes learning visible within a CPU budget (see docs/scripted_data.md).
 set -euo pipefail
 BIN=${BIN:-.venv/bin}
+# The flag that keeps lerobot-train off experiment trackers: `--wandb.*` or `--trackio.*`, per LeRobot line.
+read -ra TRACKING_OFF <<<"$("$BIN/python" -c 'from lerobot_meat.compat import tracking_off_flags; print(*tracking_off_flags())')"
 OUT=${OUT:-outputs/demo}
 STEPS=${STEPS:-2000}
 EPISODES=${EPISODES:-50}
@@ -23,7 +25,7 @@ rm -rf "$OUT/train"
     --policy.n_decoder_layers=2 --policy.n_vae_encoder_layers=2 --policy.chunk_size=50 \
     --policy.n_action_steps=50 --policy.optimizer_lr=1e-4 --policy.pretrained_backbone_weights=null \
     --policy.device=cpu --policy.push_to_hub=false --steps="$STEPS" --save_freq="$STEPS" --log_freq=100 \
-    --batch_size=16 --num_workers=0 --wandb.enable=false --output_dir="$OUT/train"
+    --batch_size=16 --num_workers=0 "${TRACKING_OFF[@]}" --output_dir="$OUT/train"
 
 echo "== 3/4 evaluating on aloha_fast ($EVAL_EPISODES episodes) with lerobot-eval"
 CHECKPOINT="$OUT/train/checkpoints/last/pretrained_model"

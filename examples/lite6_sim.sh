@@ -5,6 +5,8 @@
 # The simulated leader plays a scripted motion and opens / closes the gripper every 2 s.
 set -euo pipefail
 BIN=${BIN:-.venv/bin}
+# The flag that keeps lerobot-train off experiment trackers: `--wandb.*` or `--trackio.*`, per LeRobot line.
+read -ra TRACKING_OFF <<<"$("$BIN/python" -c 'from lerobot_meat.compat import tracking_off_flags; print(*tracking_off_flags())')"
 OUT=${OUT:-outputs/lite6_sim}
 EPISODES=${EPISODES:-4}
 SECONDS_PER_EPISODE=${SECONDS_PER_EPISODE:-5}
@@ -36,7 +38,7 @@ rm -rf "$OUT/train"
     --policy.n_encoder_layers=2 --policy.n_decoder_layers=2 --policy.n_vae_encoder_layers=2 \
     --policy.chunk_size=20 --policy.n_action_steps=20 --policy.pretrained_backbone_weights=null \
     --policy.device=cpu --policy.push_to_hub=false --steps="$STEPS" --save_freq="$STEPS" --log_freq=50 \
-    --batch_size=8 --num_workers=0 --wandb.enable=false --output_dir="$OUT/train"
+    --batch_size=8 --num_workers=0 "${TRACKING_OFF[@]}" --output_dir="$OUT/train"
 
 echo "== 4/4 deploying the checkpoint on the simulated follower"
 rm -rf "$OUT/eval"

@@ -12,6 +12,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_meat import MEATConfig
 from lerobot_meat.bench.settings import QUICK_TRANSFORMER_DIMS
+from lerobot_meat.compat import tracking_off_flags
 
 STATE_DIM = 14
 IMAGE_SHAPE = (24, 32, 3)  # (H, W, C) as LeRobot stores images
@@ -127,7 +128,7 @@ def train_command(dataset_root: Path, repo_id: str, out: Path, policy: list[str]
         "--num_workers=0",
         "--policy.device=cpu",
         "--policy.push_to_hub=false",
-        "--wandb.enable=false",
+        *tracking_off_flags(),
     ]
 
 

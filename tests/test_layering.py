@@ -14,7 +14,8 @@ from safetensors.torch import load_file
 from lerobot_meat import MEATPolicy
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "lerobot_meat"
-CORE = {"configuration_meat", "modeling_meat", "processor_meat", "moe", "routing_health", "compat"}
+CORE = {"configuration_meat", "modeling_meat", "processor_meat", "moe", "routing_health", "model_card",
+        "compat"}  # fmt: skip
 # What the plugin entry point may load: the core, and the light registry, spec and env configs.
 PLUGIN_MODULES = {
     "lerobot_meat",

@@ -12,6 +12,7 @@ from safetensors.torch import load_file
 
 from helpers import TINY_POLICY_FLAGS, tiny_config, write_tiny_dataset
 from lerobot_meat import MEATPolicy, make_meat_pre_post_processors
+from lerobot_meat.compat import tracking_off_flags
 
 pytestmark = pytest.mark.slow
 BIN = Path(sys.executable).parent
@@ -38,7 +39,7 @@ def train_flags(dataset: Path, output_dir: Path, steps: int, batch_size: int = 2
         "--num_workers=0",
         "--policy.device=cpu",
         "--policy.push_to_hub=false",
-        "--wandb.enable=false",
+        *tracking_off_flags(),
     ]
 
 

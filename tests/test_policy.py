@@ -9,7 +9,7 @@ from lerobot.policies.act.modeling_act import ACTPolicy
 from torch import nn
 
 from helpers import IMAGE_SHAPE, STATE_DIM, tiny_config
-from lerobot_meat import MEATPolicy, SparseMoE, make_meat_pre_post_processors
+from lerobot_meat import MEATPolicy, SparseMoE, make_meat_pre_post_processors, parameter_counts
 
 
 def training_batch(batch_size=3, chunk=10, n_padded=4, seed=0):
@@ -169,8 +169,31 @@ def test_pull_by_repo_id_from_an_offline_hub_cache(tmp_path, monkeypatch):
         MEATPolicy.from_pretrained("someone/not-cached", cache_dir=cache)
 
 
-def test_push_writes_a_model_card_that_describes_meat(tmp_path, monkeypatch):
-    """Everything up to the network runs for real; HfApi's network calls and card validation are stubbed."""
+def lerobot_publishing_module():
+    """LeRobot 0.7's `lerobot.common.train_utils` (it publishes trained policies), None before 0.7."""
+    try:
+        from lerobot.common import train_utils
+    except ImportError:
+        return None
+    return train_utils if hasattr(train_utils, "publish_trained_model") else None
+
+
+def publish_as_lerobot_train_does(train_cfg, policy, preprocessor, postprocessor) -> None:
+    """What the installed `lerobot-train` runs to publish: 0.7's `publish_trained_model` (weights, processors,
+    then the card in a commit of its own), or 0.4's `push_model_to_hub` and the processors' own pushes."""
+    publish_trained_model = lerobot_publishing_module() and lerobot_publishing_module().publish_trained_model
+    if publish_trained_model:
+        publish_trained_model(train_cfg, policy, preprocessor, postprocessor, dataset_meta=None)
+    else:
+        policy.push_model_to_hub(train_cfg)
+        preprocessor.push_to_hub(train_cfg.policy.repo_id)
+        postprocessor.push_to_hub(train_cfg.policy.repo_id)
+
+
+def test_publishing_pushes_weights_config_processors_and_meats_card(monkeypatch):
+    """Everything up to the network runs for real: HfApi's repo creation and uploads are stubbed (each upload
+    is recorded into a fake repo, later commits overwriting earlier files), and card validation, which asks
+    the Hub."""
     from types import SimpleNamespace
 
     from huggingface_hub import HfApi, ModelCard
@@ -179,24 +202,33 @@ def test_push_writes_a_model_card_that_describes_meat(tmp_path, monkeypatch):
 
     policy = trained_a_little(load_balancing="aux_loss")
     policy.config.repo_id = "someone/meat-tiny"
-    uploaded = {}
+    preprocessor, postprocessor = make_meat_pre_post_processors(policy.config, dataset_stats=None)
+    repos: dict[str, dict[str, bytes]] = {}
+    commits: list[str] = []
 
     def fake_upload_folder(self, *, repo_id, folder_path, **kwargs):
-        uploaded["repo_id"] = repo_id
-        uploaded["files"] = {p.name: p.read_bytes() for p in Path(folder_path).iterdir()}
-        return SimpleNamespace(repo_url=SimpleNamespace(url=f"https://hub/{repo_id}"))
+        files = {str(p.relative_to(folder_path)): p.read_bytes() for p in Path(folder_path).rglob("*")}
+        repos.setdefault(repo_id, {}).update({name: data for name, data in files.items() if data or name})
+        commits.append(repo_id)
+        return SimpleNamespace(repo_url=SimpleNamespace(url=f"https://hub/{repo_id}"), oid="0" * 40)
 
-    monkeypatch.setattr(HfApi, "create_repo", lambda self, repo_id, **kw: SimpleNamespace(repo_id=repo_id))
+    def fake_create_repo(self, repo_id, **kwargs):
+        return SimpleNamespace(repo_id=repo_id, url=f"https://hub/{repo_id}")
+
+    monkeypatch.setattr(HfApi, "create_repo", fake_create_repo)
     monkeypatch.setattr(HfApi, "upload_folder", fake_upload_folder)
     monkeypatch.setattr(ModelCard, "validate", lambda self, *a, **kw: None)
     train_cfg = TrainPipelineConfig(
         dataset=DatasetConfig(repo_id="someone/aloha_scripted"), policy=policy.config, steps=123
     )
-    policy.push_model_to_hub(train_cfg)  # LeRobot's own push: its call of generate_model_card, per version
+    publish_as_lerobot_train_does(train_cfg, policy, preprocessor, postprocessor)
 
-    assert uploaded["repo_id"] == "someone/meat-tiny"
-    assert {"model.safetensors", "config.json", "train_config.json", "README.md"} <= set(uploaded["files"])
-    card = uploaded["files"]["README.md"].decode()
+    assert set(repos) == {"someone/meat-tiny"} and len(commits) >= 3, commits
+    repo = repos["someone/meat-tiny"]
+    for name in ("model.safetensors", "config.json", "train_config.json", "README.md",
+                 "policy_preprocessor.json", "policy_postprocessor.json"):  # fmt: skip
+        assert name in repo, sorted(repo)
+    card = repo["README.md"].decode()
     for text in (
         "Mixture-of-Experts Action Chunking Transformer",
         "top-2 of 4",
@@ -206,12 +238,59 @@ def test_push_writes_a_model_card_that_describes_meat(tmp_path, monkeypatch):
         "vae_encoder, encoder, decoder",
     ):
         assert text in card, text
-    # LeRobot 0.6 passes the training config to the card; 0.4 does not (then the card names the dataset).
-    card_with_cfg = policy.generate_model_card(
-        "someone/aloha_scripted", "meat", None, None, cfg=train_cfg, dataset_meta=None
-    )
-    assert "Trained for 123 steps at batch size 8" in str(card_with_cfg)
     assert "lerobot_policy_meat" in card and "meat" in card.split("---")[1]  # tags in the YAML header
+    from safetensors.torch import load
+
+    weights = load(repo["model.safetensors"])
+    torch.testing.assert_close(weights["model.action_head.weight"], policy.model.action_head.weight)
+
+
+@pytest.fixture
+def card_validation_offline(monkeypatch):
+    """`ModelCard.validate` asks the Hub (a network boundary): stubbed."""
+    from huggingface_hub import ModelCard
+
+    monkeypatch.setattr(ModelCard, "validate", lambda self, *a, **kw: None)
+
+
+def test_the_card_states_training_steps_when_the_train_config_is_known(card_validation_offline):
+    from lerobot.configs.default import DatasetConfig
+    from lerobot.configs.train import TrainPipelineConfig
+
+    policy = MEATPolicy(tiny_config())
+    train_cfg = TrainPipelineConfig(
+        dataset=DatasetConfig(repo_id="someone/aloha_scripted"), policy=policy.config, steps=123
+    )
+    card = policy.generate_model_card("someone/aloha_scripted", "meat", None, None, cfg=train_cfg)
+    assert "Trained for 123 steps at batch size 8 on `someone/aloha_scripted`" in str(card)
+    without_cfg = policy.generate_model_card("someone/aloha_scripted", "meat", None, None)
+    assert "Trained on `someone/aloha_scripted`" in str(without_cfg)
+
+
+def test_parameter_counts_of_a_config_equal_those_of_its_built_policy():
+    from lerobot_meat.model_card import parameter_counts_of
+
+    config = tiny_config(n_experts=3, top_k=1)
+    assert parameter_counts_of(config) == parameter_counts(MEATPolicy(config))
+
+
+def test_lerobots_card_renderer_is_wrapped_once_and_leaves_other_policies_alone(card_validation_offline):
+    """LeRobot 0.7's free card function renders MEAT's card for MEAT and its own for ACT; 0.4 has none."""
+    from lerobot_meat.compat import install_meat_model_card
+
+    train_utils = lerobot_publishing_module()
+    if train_utils is None:
+        install_meat_model_card()  # nothing to wrap: must not fail
+        return
+    install_meat_model_card()
+    wrapped = train_utils.generate_model_card
+    install_meat_model_card()
+    assert train_utils.generate_model_card is wrapped and wrapped.renders_meat_cards
+    from lerobot.policies.act.configuration_act import ACTConfig
+
+    act_card = str(wrapped(ACTConfig()))
+    assert "Action Chunking with Transformers" in act_card and "Mixture-of-Experts" not in act_card
+    assert "Mixture-of-Experts Action Chunking Transformer" in str(wrapped(tiny_config()))
 
 
 def test_is_still_an_act_policy():

@@ -1,8 +1,9 @@
-"""Where LeRobot 0.4 (Python 3.10 / 3.11) and LeRobot 0.6 (Python >= 3.12) differ, and how this package copes.
+"""Where LeRobot 0.4 (Python 3.10 / 3.11) and LeRobot 0.7 (Python >= 3.12) differ, and how this package copes.
 
 The plugin supports both lines from one code base without version checks: every difference below is met
-by code that is correct on both. This module names them all in one place, and holds the values that
-have to be pinned to stay the same across the lines.
+by code that is correct on both (it asks LeRobot for what it has, never for its version). This module names
+them all in one place, and holds the values and the small adapters that have to be shared by the lines.
+Items 1-8 arrived with LeRobot 0.5 / 0.6 and hold on 0.7; items 9-12 are new in 0.7.
 
 1. `PreTrainedPolicy.push_model_to_hub` calls `generate_model_card(dataset_repo_id, model_type, license,
    tags)` on 0.4 and adds `cfg=` (the train config) and `dataset_meta=` on 0.6: `MEATPolicy`'s override
@@ -29,8 +30,20 @@ have to be pinned to stay the same across the lines.
 8. LeRobot 0.5+ runs a policy on a robot with `lerobot-rollout` (its episodic strategy records the episodes,
    into a dataset named `rollout_*`); `lerobot-record --policy.path` (datasets named `eval_*`) is 0.4's way.
    The robots need nothing for either; the tests and examples call whichever the installed LeRobot has.
+9. LeRobot 0.7 publishes a trained policy with `publish_trained_model` (`lerobot.common.train_utils`), which
+   renders the model card with that module's free function `generate_model_card(model_cfg, cfg,
+   dataset_meta)` and never calls the policy's method: `install_meat_model_card` makes that function render
+   MEAT's card for a MEAT config (and LeRobot's own for every other), and is called when the plugin is
+   imported into a process that already holds the module (`lerobot-train` does) and when a MEAT policy is
+   pushed (which publishing does before it renders the card).
+10. `lerobot-train` tracks runs with Weights & Biases (`--wandb.*`, off by default) up to 0.6 and with Trackio
+   (`--trackio.*`, on by default) on 0.7: `tracking_off_flags()` gives the flag that keeps a run untracked.
+11. `make_env` keys its vector envs by the config's type up to 0.6 and by task suite on 0.7
+   (`{suite: {task_id: env}}` either way): `only_vector_env` takes the one env of a single-task result.
 """
 
+import sys
+from functools import wraps
 from typing import Any
 
 # LeRobot 0.4.4's `DiffusionConfig` defaults for the fields whose defaults LeRobot 0.6 changed.
@@ -41,3 +54,50 @@ DIFFUSION_DEFAULTS_OF_LEROBOT_0_4: dict[str, Any] = {
     "use_separate_rgb_encoder_per_camera": False,
     "pretrained_backbone_weights": None,
 }
+
+
+def tracking_off_flags() -> list[str]:
+    """The `lerobot-train` flags that keep a run off every experiment tracker, for the installed LeRobot."""
+    from lerobot.configs import default  # noqa: PLC0415 - read only when a command is built
+
+    return ["--trackio.enable=false"] if hasattr(default, "TrackioConfig") else ["--wandb.enable=false"]
+
+
+def only_vector_env(envs: dict[str, dict[int, Any]]) -> Any:
+    """The vector env of a single-task `make_env` result (keyed by env type or by suite, per LeRobot line)."""
+    vector_envs = [env for suite in envs.values() for env in suite.values()]
+    if len(vector_envs) != 1:
+        raise ValueError(f"expected the vector env of one task, make_env returned {len(vector_envs)}")
+    return vector_envs[0]
+
+
+def install_meat_model_card() -> None:
+    """Make LeRobot 0.7's publishing render MEAT's model card for MEAT policies (difference 9).
+
+    Does nothing where `lerobot.common.train_utils` is not imported yet or has no `publish_trained_model`
+    (LeRobot 0.4 calls `MEATPolicy.generate_model_card` itself); idempotent.
+    """
+    train_utils = sys.modules.get("lerobot.common.train_utils")
+    if train_utils is None or not hasattr(train_utils, "publish_trained_model"):
+        return
+    lerobot_generate = train_utils.generate_model_card
+    if getattr(lerobot_generate, "renders_meat_cards", False):
+        return
+
+    @wraps(lerobot_generate)
+    def generate_model_card(model_cfg: Any, cfg: Any = None, dataset_meta: Any = None) -> Any:
+        if getattr(model_cfg, "type", None) != "meat":
+            return lerobot_generate(model_cfg, cfg=cfg, dataset_meta=dataset_meta)
+        from lerobot_meat.model_card import meat_model_card, parameter_counts_of  # noqa: PLC0415
+
+        return meat_model_card(
+            model_cfg,
+            parameter_counts_of(model_cfg),
+            dataset_repo_id=cfg.dataset.repo_id if cfg is not None else None,
+            license=getattr(model_cfg, "license", None),
+            tags=getattr(model_cfg, "tags", None),
+            cfg=cfg,
+        )
+
+    generate_model_card.renders_meat_cards = True
+    train_utils.generate_model_card = generate_model_card

@@ -6,21 +6,21 @@ ACT's own forward code runs as is; MEAT only adds the router losses, the routing
 aux-free bias update.
 """
 
-from importlib.resources import files
 from typing import Any
 
 import torch
-from huggingface_hub import ModelCard, ModelCardData
+from huggingface_hub import ModelCard
 from lerobot.policies.act.modeling_act import ACT, ACTPolicy, get_activation_fn
 from torch import Tensor, nn
 
+from lerobot_meat.compat import install_meat_model_card
 from lerobot_meat.configuration_meat import MEATConfig
+from lerobot_meat.model_card import meat_model_card, parameter_counts
 from lerobot_meat.moe import FeedForward, SparseMoE
 from lerobot_meat.routing_health import CollapseMonitor, routing_health
 
 # Stacks whose tokens end with the action chunk, so `action_is_pad` marks their trailing tokens.
 _STACKS_ENDING_WITH_ACTIONS = ("vae_encoder", "decoder")
-PAPER_URL = "https://doi.org/10.1016/j.robot.2026.105616"
 
 
 def _identity(x: Tensor) -> Tensor:
@@ -152,56 +152,21 @@ class MEATPolicy(ACTPolicy):
         cfg: Any = None,
         dataset_meta: Any = None,
     ) -> ModelCard:
-        """A model card that says what MEAT is, its MoE settings and parameter counts, and cites the paper.
+        """MEAT's model card (`lerobot_meat.model_card`), where LeRobot asks the policy for it.
 
-        LeRobot 0.4 calls this with the first four arguments; 0.6 also passes the training config (`cfg`,
+        LeRobot 0.4 calls this with the first four arguments; later lines pass the training config (`cfg`,
         whose steps and batch size the card then states) and the dataset metadata (unused here).
         """
-        card_data = ModelCardData(
-            license=license or "apache-2.0",
-            library_name="lerobot",
-            pipeline_tag="robotics",
-            tags=sorted(set(tags or []) | {"robotics", "lerobot", model_type, "mixture-of-experts", "act"}),
-            model_name=model_type,
-            datasets=dataset_repo_id,
-        )
-        training = (
-            f"Trained for {cfg.steps} steps at batch size {cfg.batch_size} on `{dataset_repo_id}`."
-            if cfg is not None and getattr(cfg, "steps", None)
-            else f"Trained on `{dataset_repo_id}`."
-        )
-        counts = parameter_counts(self)
-        template = files("lerobot_meat").joinpath("templates/meat_modelcard_template.md").read_text("utf-8")
-        card = ModelCard.from_template(
-            card_data,
-            template_str=template,
-            paper_url=PAPER_URL,
-            n_experts=self.config.n_experts,
-            top_k=self.config.top_k,
-            n_shared_experts=self.config.n_shared_experts,
-            moe_layers=", ".join(self.config.moe_layers),
-            load_balancing=self.config.load_balancing,
-            router_aux_loss_coef=self.config.router_aux_loss_coef,
-            norm_type=self.config.norm_type,
-            total_params_m=f"{counts['total'] / 1e6:.1f}",
-            active_params_m=f"{counts['active_per_token'] / 1e6:.1f}",
-            training=training,
-        )
-        card.validate()
-        return card
+        return meat_model_card(self.config, parameter_counts(self), dataset_repo_id, license, tags, cfg)
+
+    def push_to_hub(self, *args: Any, **kwargs: Any) -> Any:
+        """Hub push of the weights and config; on LeRobot 0.7 publishing renders the card right after this,
+        so MEAT's card renderer is put in place first (`compat.install_meat_model_card`)."""
+        install_meat_model_card()
+        return super().push_to_hub(*args, **kwargs)
 
 
 def _is_main_process() -> bool:
     return not (torch.distributed.is_available() and torch.distributed.is_initialized()) or (
         torch.distributed.get_rank() == 0
     )
-
-
-def parameter_counts(policy: MEATPolicy) -> dict[str, int]:
-    """Total parameters and the parameters one token touches (every routed expert it skips is excluded)."""
-    total = sum(param.numel() for param in policy.parameters())
-    inactive = 0
-    for moe in policy.moe_modules():
-        per_expert = sum(param.numel() for param in moe.experts[0].parameters())
-        inactive += (moe.n_experts - moe.top_k) * per_expert
-    return {"total": total, "active_per_token": total - inactive}

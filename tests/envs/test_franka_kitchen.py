@@ -12,6 +12,7 @@ import pytest
 from gymnasium_robotics.envs.franka_kitchen.kitchen_env import OBS_ELEMENT_GOALS, OBS_ELEMENT_INDICES
 
 from helpers import TINY_POLICY_FLAGS
+from lerobot_meat.compat import tracking_off_flags
 from lerobot_meat.envs.configs import FrankaKitchenEnvConfig
 from lerobot_meat.envs.franka_kitchen import FrankaKitchenEnv
 from lerobot_meat.tasks import KITCHEN_COMPLETE_TASKS, KITCHEN_PARTIAL_TASKS, kitchen_instruction
@@ -130,7 +131,7 @@ def test_lerobot_eval_evaluates_a_meat_checkpoint_with_p1_to_p4(tmp_path):
     run(f"{BIN}/lerobot-train", "--policy.type=meat", *TINY_POLICY_FLAGS, "--dataset.repo_id=local/kitchen",
         f"--dataset.root={data}", f"--output_dir={train}", "--steps=2", "--save_freq=2", "--batch_size=2",
         "--num_workers=0", "--policy.device=cpu", "--policy.push_to_hub=false",
-        "--wandb.enable=false")  # fmt: skip
+        *tracking_off_flags())  # fmt: skip
     checkpoint = train / "checkpoints" / "000002" / "pretrained_model"
     log = tmp_path / "subtasks.jsonl"
     run(f"{BIN}/lerobot-eval", f"--policy.path={checkpoint}", "--env.type=franka_kitchen",

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from lerobot.envs.factory import make_env
 
+from lerobot_meat.compat import only_vector_env
 from lerobot_meat.envs.configs import RobomimicEnv
 from lerobot_meat.tasks import TASKS, task_for_gym_id
 
@@ -109,7 +110,7 @@ def test_success_is_the_tasks_own_check_and_ends_the_episode(monkeypatch):
 
 def test_lerobots_env_factory_makes_it_from_its_config():
     envs = make_env(RobomimicEnv(task="Lift", cameras=[], environment_state=True, episode_length=2))
-    vec = envs["robomimic"][0]
+    vec = only_vector_env(envs)
     try:
         observation, _ = vec.reset(seed=[0])
         assert observation["agent_pos"].shape == (1, TASKS["lift"].state_size)

@@ -4,6 +4,7 @@ from pathlib import Path
 
 import pytest
 
+from lerobot_meat.compat import tracking_off_flags
 from lerobot_meat.experiments.commands import (
     bin_dir,
     dataset_command,
@@ -76,7 +77,7 @@ def test_the_cpu_plans_commands():
         "--batch_size=16",
         "--num_workers=0",
         "--log_freq=100",
-        "--wandb.enable=false",
+        *tracking_off_flags(),
     ]
     assert eval_command(plan, OUT, run)[1:] == [
         f"--policy.path={checkpoint}",

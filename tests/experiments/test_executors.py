@@ -4,6 +4,7 @@ import json
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
+from lerobot_meat.compat import tracking_off_flags
 from lerobot_meat.experiments import execute_plan
 from lerobot_meat.experiments.executors import Executor, Job, LocalExecutor, record_dataset, run_job
 from lerobot_meat.experiments.plan import Run, parse_plan
@@ -24,7 +25,7 @@ def test_run_job_runs_every_stage_and_writes_the_status(tmp_path, plan_dict, fak
     commands = json.loads((directory / "commands.json").read_text())
     assert list(commands) == ["train", "eval", "routing"]
     assert commands["train"]["argv"] == fake.calls[0] and commands["train"]["shell"].endswith(
-        "--wandb.enable=false"
+        " ".join(tracking_off_flags())
     )
     assert (directory / "eval_info.json").is_file() and (directory / "train.stderr.log").is_file()
 

@@ -47,7 +47,8 @@ from lerobot_meat.bench.records import (
 )
 from lerobot_meat.bench.settings import MODEL_LABELS, BenchmarkSettings
 from lerobot_meat.bench.stats import median_count, ratio_interval, summarize
-from lerobot_meat.modeling_meat import MEATPolicy, parameter_counts
+from lerobot_meat.model_card import parameter_counts
+from lerobot_meat.modeling_meat import MEATPolicy
 
 # Pair name -> (numerator model, denominator model).
 RATIO_PAIRS = {

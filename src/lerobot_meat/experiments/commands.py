@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from lerobot_meat.compat import tracking_off_flags
 from lerobot_meat.experiments.plan import OBSERVED_ENV_TYPES, Plan, Run
 from lerobot_meat.experiments.store import Layout
 from lerobot_meat.tasks import TASKS, kitchen_task_set
@@ -157,7 +158,7 @@ def train_command(plan: Plan, layout: Layout, run: Run) -> list[str]:
         f"--batch_size={train.batch_size}",
         f"--num_workers={train.num_workers}",
         f"--log_freq={train.log_freq}",
-        "--wandb.enable=false",
+        *tracking_off_flags(),
         *train.flags,
     ]
 

@@ -16,6 +16,7 @@ import torch
 from torch import Tensor, nn
 from tqdm.auto import tqdm
 
+from lerobot_meat.compat import only_vector_env
 from lerobot_meat.routing.gripper_phases import (
     GRIPPER_KEY,
     gripper_cycle_names,
@@ -331,7 +332,7 @@ def rollout_env(
     from lerobot.scripts.lerobot_eval import rollout
 
     envs = make_env(env_cfg, n_envs=1)
-    vec_env = next(iter(next(iter(envs.values())).values()))
+    vec_env = only_vector_env(envs)
     env_preprocessor, env_postprocessor = make_env_pre_post_processors(env_cfg, loaded.policy.config)
 
     # rollout() returns rewards but not infos: keep each step's info to read a reward stage from it.

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from helpers import TINY_POLICY_FLAGS
+from lerobot_meat.compat import tracking_off_flags
 from lerobot_meat.datasets.convert.cli import main
 
 BIN = Path(sys.executable).parent
@@ -48,7 +49,7 @@ def test_lerobot_train_trains_meat_on_a_converted_dataset(tmp_path, aloha_episod
     train = [str(BIN / "lerobot-train"), "--policy.type=meat", *TINY_POLICY_FLAGS,
              "--dataset.repo_id=local/aloha", f"--dataset.root={tmp_path / 'data'}", f"--output_dir={out}",
              "--steps=2", "--save_freq=2", "--batch_size=2", "--num_workers=0", "--policy.device=cpu",
-             "--policy.push_to_hub=false", "--wandb.enable=false"]  # fmt: skip
+             "--policy.push_to_hub=false", *tracking_off_flags()]  # fmt: skip
     result = subprocess.run(train, capture_output=True, text=True, env=env, timeout=600)
     assert result.returncode == 0, (result.stdout + result.stderr)[-4000:]
     config = json.loads((out / "checkpoints" / "000002" / "pretrained_model" / "config.json").read_text())

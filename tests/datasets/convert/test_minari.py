@@ -20,6 +20,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from minari.data_collector.episode_buffer import EpisodeBuffer
 
 from helpers import TINY_POLICY_FLAGS
+from lerobot_meat.compat import tracking_off_flags
 from lerobot_meat.datasets.convert import ConversionError, ConvertOptions, get_layout
 from lerobot_meat.datasets.convert.cli import main
 from lerobot_meat.datasets.convert.convert import convert
@@ -259,7 +260,7 @@ def test_convert_train_and_evaluate_with_lerobots_commands(tmp_path, kitchen):
     run(str(bin_dir / "lerobot-train"), "--policy.type=meat", *TINY_POLICY_FLAGS,
         "--dataset.repo_id=local/data", f"--dataset.root={data}", f"--output_dir={tmp_path / 'train'}",
         "--steps=2", "--save_freq=2", "--batch_size=2", "--num_workers=0", "--policy.device=cpu",
-        "--policy.push_to_hub=false", "--wandb.enable=false")  # fmt: skip
+        "--policy.push_to_hub=false", *tracking_off_flags())  # fmt: skip
     checkpoint = tmp_path / "train" / "checkpoints" / "000002" / "pretrained_model"
     config = json.loads((checkpoint / "config.json").read_text())
     assert config["input_features"]["observation.state"]["shape"] == [9]

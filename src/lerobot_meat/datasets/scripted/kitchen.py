@@ -100,7 +100,7 @@ class KitchenScript:
         self.env = env
         self.model, self.data = env.model, env.data
         self.hand = self.model.site("end_effector")
-        self.body = self.hand.bodyid
+        self.body = int(self.model.site_bodyid[self.hand.id])  # mj_jac wants an int, not a 1-element array
         self.initial_rotation: np.ndarray | None = None
         self.limits = env.position_limits()[ARM]
 
