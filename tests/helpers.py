@@ -112,6 +112,12 @@ LEROBOT_DEPLOYS_WITH_ROLLOUT = tuple(int(part) for part in version("lerobot").sp
 DEPLOYMENT_PREFIX = "rollout_" if LEROBOT_DEPLOYS_WITH_ROLLOUT else "eval_"
 
 
+def env_observation(observation: dict, env_cfg, raw_key: str):
+    """One entry of a vector env's observation as LeRobot's `make_env` returns it: under the gym env's own key
+    on LeRobot 0.4, under the policy key the config's `features_map` gives it on 0.7."""
+    return observation[raw_key] if raw_key in observation else observation[env_cfg.features_map[raw_key]]
+
+
 def train_command(dataset_root: Path, repo_id: str, out: Path, policy: list[str] | None = None) -> list[str]:
     """`lerobot-train` for two steps on a recorded dataset (checkpoint under `out`): a tiny MEAT, or the
     policy that `policy`'s flags name (`--policy.path=...`)."""

@@ -40,6 +40,11 @@ Items 1-8 arrived with LeRobot 0.5 / 0.6 and hold on 0.7; items 9-12 are new in 
    (`--trackio.*`, on by default) on 0.7: `tracking_off_flags()` gives the flag that keeps a run untracked.
 11. `make_env` keys its vector envs by the config's type up to 0.6 and by task suite on 0.7
    (`{suite: {task_id: env}}` either way): `only_vector_env` takes the one env of a single-task result.
+   0.7's vector envs also return observations under the policy's keys (the config's `features_map`
+   applied), where 0.4's return the gym env's own keys and `lerobot-eval` maps them.
+12. LeRobot 0.7 builds an env from its config's `sim_settings()` and reports the instruction found there as
+   the env's `task_description` (the env's own attribute is not read): the lab's env configs add the task's
+   instruction to LeRobot's gym settings (`envs.configs.LabEnvConfig.sim_settings`).
 """
 
 import sys

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from lerobot.envs.factory import make_env
 
+from helpers import env_observation
 from lerobot_meat.compat import only_vector_env
 from lerobot_meat.envs.configs import AlohaFastEnv, register_gym_envs
 from lerobot_meat.tasks import TASKS
@@ -50,11 +51,10 @@ def test_renders_only_the_requested_cameras_at_the_requested_size():
 
 
 def test_lerobots_env_factory_makes_it_from_its_config():
-    envs = make_env(AlohaFastEnv(task="AlohaTransferCube-v0", cameras=[], environment_state=True,
-                                 episode_length=3))  # fmt: skip
-    vec = only_vector_env(envs)
+    env_cfg = AlohaFastEnv(task="AlohaTransferCube-v0", cameras=[], environment_state=True, episode_length=3)
+    vec = only_vector_env(make_env(env_cfg))
     observation, _ = vec.reset(seed=[0])
-    assert observation["environment_state"].shape == (1, 7)
+    assert env_observation(observation, env_cfg, "environment_state").shape == (1, 7)
     vec.close()
 
 

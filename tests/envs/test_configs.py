@@ -47,6 +47,6 @@ def test_registration_is_lazy_and_skips_tasks_of_other_env_types(monkeypatch):
     for spec in TASKS.values():
         if spec.env_type == "aloha_fast":
             entry = gym.registry[f"lerobot_meat/{spec.gym_id}"]
-            assert entry.entry_point == configs.ENTRY_POINTS["aloha_fast"]  # a string: imported on make
-            assert entry.kwargs == {"task": spec.name}
+            assert entry.entry_point == configs.GYM_ENTRY_POINT  # strings: the simulator is imported on make
+            assert entry.kwargs == {"simulator": configs.ENTRY_POINTS["aloha_fast"], "task": spec.name}
     assert "lerobot_meat/Other-v0" not in gym.registry  # no simulator for that env type here

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from lerobot.envs.factory import make_env
 
+from helpers import env_observation
 from lerobot_meat.compat import only_vector_env
 from lerobot_meat.envs.configs import RobomimicEnv
 from lerobot_meat.tasks import TASKS, task_for_gym_id
@@ -109,12 +110,13 @@ def test_success_is_the_tasks_own_check_and_ends_the_episode(monkeypatch):
 
 
 def test_lerobots_env_factory_makes_it_from_its_config():
-    envs = make_env(RobomimicEnv(task="Lift", cameras=[], environment_state=True, episode_length=2))
-    vec = only_vector_env(envs)
+    env_cfg = RobomimicEnv(task="Lift", cameras=[], environment_state=True, episode_length=2)
+    vec = only_vector_env(make_env(env_cfg))
     try:
         observation, _ = vec.reset(seed=[0])
-        assert observation["agent_pos"].shape == (1, TASKS["lift"].state_size)
-        assert observation["environment_state"].shape == (1, TASKS["lift"].env_state_size)
+        lift = TASKS["lift"]
+        assert env_observation(observation, env_cfg, "agent_pos").shape == (1, lift.state_size)
+        assert env_observation(observation, env_cfg, "environment_state").shape == (1, lift.env_state_size)
         assert vec.call("task_description") == (TASKS["lift"].instruction,)
     finally:
         vec.close()

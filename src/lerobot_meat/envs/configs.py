@@ -12,9 +12,18 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 from lerobot_meat.observation import ObservationSpec
-from lerobot_meat.tasks import KITCHEN_COMPLETE_TASKS, TASKS, get_task, kitchen_subtasks, task_for_gym_id
+from lerobot_meat.tasks import (
+    KITCHEN_COMPLETE_TASKS,
+    TASKS,
+    get_task,
+    kitchen_instruction,
+    kitchen_subtasks,
+    task_for_gym_id,
+)
 
 GYM_NAMESPACE = "lerobot_meat"
+# gymnasium calls this with the simulator's "module:Class" and the env's kwargs (`envs.frames` is light).
+GYM_ENTRY_POINT = "lerobot_meat.envs.frames:make_lab_env"
 # env type -> the simulator class gymnasium imports when one of its envs is made. A new env is one entry here,
 # one config class below and one simulator module.
 ENTRY_POINTS = {
@@ -27,7 +36,8 @@ ENTRY_POINTS = {
 def register_gym_envs() -> None:
     """Register `lerobot_meat/<gym id>` for every task whose env type is in `ENTRY_POINTS`, lazily.
 
-    The entry point is a string, so registering imports no simulator; gymnasium imports the module on make.
+    The entry point is a string, and so is the simulator it builds, so registering imports no simulator;
+    the simulator's module is imported when an env is made.
     """
     import gymnasium as gym  # noqa: PLC0415 - LeRobot 0.4's env configs do not import it: only on first use
 
@@ -36,8 +46,8 @@ def register_gym_envs() -> None:
         if spec.env_type in ENTRY_POINTS and full_id not in gym.registry:
             gym.register(
                 full_id,
-                entry_point=ENTRY_POINTS[spec.env_type],
-                kwargs={"task": spec.name},
+                entry_point=GYM_ENTRY_POINT,
+                kwargs={"simulator": ENTRY_POINTS[spec.env_type], "task": spec.name},
                 nondeterministic=True,
             )
 
@@ -101,6 +111,20 @@ class LabEnvConfig:
         # on LeRobot 0.4; every process that makes an env (a vector env's workers too) reads this first.
         register_gym_envs()
         return f"{GYM_NAMESPACE}/{self.task}"
+
+    @property
+    def instruction(self) -> str:
+        """The episode's language instruction (a language-conditioned policy's prompt)."""
+        return task_for_gym_id(self.task).instruction
+
+    def sim_settings(self) -> dict:
+        """What LeRobot 0.7's `make_env` builds the env from (0.4 never calls it): LeRobot's gym settings,
+        with the task's instruction, which 0.7 reports as each env's `task_description` (else the task)."""
+        settings = super().sim_settings()
+        settings["kwargs"]["instruction"] = self.instruction
+        # 0.7's eval videos come from the observation's images: a state-only env observes its video frame.
+        settings["kwargs"]["gym_kwargs"] = {**settings["kwargs"]["gym_kwargs"], "frame_in_observation": True}
+        return settings
 
 
 @EnvConfig.register_subclass("aloha_fast")
@@ -196,6 +220,10 @@ class FrankaKitchenEnvConfig(LabEnvConfig, EnvConfig):
             raise ValueError(f"`env.task` must be {spec.gym_id!r}, got {self.task!r}")
         kitchen_subtasks(self.tasks_to_complete, "`env.tasks_to_complete`")
         self._set_task_features(spec)
+
+    @property
+    def instruction(self) -> str:
+        return kitchen_instruction(self.tasks_to_complete)
 
     @property
     def gym_kwargs(self) -> dict:
