@@ -4,6 +4,7 @@ commands that train one on a recording and deploy it on a robot."""
 import sys
 from collections.abc import Callable
 from importlib.metadata import version
+from importlib.util import find_spec
 from pathlib import Path
 
 import numpy as np
@@ -110,6 +111,13 @@ def save_policy_checkpoint(policy, dataset_root: Path, out: Path, repo_id: str =
 LEROBOT_DEPLOYS_WITH_ROLLOUT = tuple(int(part) for part in version("lerobot").split(".")[:2]) >= (0, 5)
 # Each command wants its datasets' names to say what they are.
 DEPLOYMENT_PREFIX = "rollout_" if LEROBOT_DEPLOYS_WITH_ROLLOUT else "eval_"
+# LeRobot 0.7's lerobot-rollout picks its inference engine (`--inference.type`); `rtc` with RTC disabled is
+# chunk inference in a background thread, which ACT-style policies can use. None: the command has no choice.
+INFERENCE_FLAGS = {
+    "sync": ["--inference.type=sync"],
+    "background_chunks": ["--inference.type=rtc", "--inference.rtc.enabled=false"],
+}
+DEPLOYMENT_INFERENCE = tuple(INFERENCE_FLAGS) if find_spec("lerobot.inference") else (None,)
 
 
 def env_observation(observation: dict, env_cfg, raw_key: str):
@@ -138,12 +146,20 @@ def train_command(dataset_root: Path, repo_id: str, out: Path, policy: list[str]
     ]
 
 
-def deploy_command(robot_flags: list[str], checkpoint: Path, dataset_flags: list[str], fps: int) -> list[str]:
+def deploy_command(
+    robot_flags: list[str],
+    checkpoint: Path,
+    dataset_flags: list[str],
+    fps: int,
+    inference: str | None = DEPLOYMENT_INFERENCE[0],
+) -> list[str]:
     """The installed LeRobot's command that drives the robot with the checkpoint and records the episodes
-    (`dataset_flags` name a repo id whose name starts with DEPLOYMENT_PREFIX)."""
+    (`dataset_flags` name a repo id whose name starts with DEPLOYMENT_PREFIX), with the `inference` engine
+    of `INFERENCE_FLAGS` where the command has a choice."""
     bin_dir = Path(sys.executable).parent
     if LEROBOT_DEPLOYS_WITH_ROLLOUT:
         command = [str(bin_dir / "lerobot-rollout"), "--strategy.type=episodic", f"--fps={fps}"]
+        command += INFERENCE_FLAGS[inference] if inference else []
     else:
         command = [str(bin_dir / "lerobot-record")]
     return [*command, *robot_flags, f"--policy.path={checkpoint}", *dataset_flags]

@@ -62,8 +62,23 @@ def trained_run(dataset, tmp_path_factory) -> Path:
         "--policy.load_balancing=aux_free",
         f"--policy.aux_free_bias_update_rate={RATE}",
     ]
-    run([str(BIN / "lerobot-train"), *flags, *train_flags(dataset, out, steps=10)], cwd=out.parent)
+    log = run([str(BIN / "lerobot-train"), *flags, *train_flags(dataset, out, steps=10)], cwd=out.parent)
+    (out.parent / "train.log").write_text(log)
     return out
+
+
+def test_routing_metrics_are_logged_beside_acts_losses(trained_run):
+    """Where the installed lerobot-train logs the policy's loss dict (LeRobot 0.7's metrics tracker: console
+    and Trackio; 0.4 sends it to wandb only), MEAT's routing figures are in every line with ACT's l1_loss."""
+    from lerobot.utils.logging_utils import MetricsTracker
+
+    lines = [
+        line for line in (trained_run.parent / "train.log").read_text().splitlines() if "l1_loss" in line
+    ]
+    assert bool(lines) == hasattr(MetricsTracker, "update_metrics"), lines[:3]
+    for line in lines:
+        for name in ("router_aux_loss", "routing_entropy_mean", "routing_effective_experts_min"):
+            assert name in line, line
 
 
 def test_lerobot_train_saves_a_meat_checkpoint(trained_run):

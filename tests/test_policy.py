@@ -293,6 +293,20 @@ def test_lerobots_card_renderer_is_wrapped_once_and_leaves_other_policies_alone(
     assert "Mixture-of-Experts Action Chunking Transformer" in str(wrapped(tiny_config()))
 
 
+def test_chunk_serving_refuses_temporal_ensembling_and_describes_plain_chunks():
+    """LeRobot 0.7 serves chunks (background and remote inference) from `chunk_inference_spec`: MEAT's is
+    ACT's, so temporal ensembling, which needs a policy call every tick, is refused there by name."""
+    ensembling = MEATPolicy(tiny_config(temporal_ensemble_coeff=0.01, n_action_steps=1))
+    ensembling.eval()
+    assert ensembling.select_action(observation()).shape == (1, STATE_DIM)  # per-tick inference still works
+    if not hasattr(ensembling, "chunk_inference_spec"):  # LeRobot 0.4 serves no chunks
+        return
+    with pytest.raises(ValueError, match="Chunk inference does not support temporal ensembling"):
+        ensembling.chunk_inference_spec()
+    spec = MEATPolicy(tiny_config(n_action_steps=6)).chunk_inference_spec()
+    assert (spec.prediction_steps, spec.execution_steps) == (10, 6)
+
+
 def test_is_still_an_act_policy():
     assert issubclass(MEATPolicy, ACTPolicy)
 

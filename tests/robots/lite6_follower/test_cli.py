@@ -1,6 +1,7 @@
 """The simulated Lite 6 through LeRobot's own commands, as subprocesses: `lerobot-teleoperate`,
 `lerobot-record` with the leader, `lerobot-train --policy.type=meat` on it, and the checkpoint deployed with
-`lerobot-record --policy.path` (LeRobot 0.4) or `lerobot-rollout --strategy.type=episodic` (0.5+)."""
+`lerobot-record --policy.path` (LeRobot 0.4) or `lerobot-rollout --strategy.type=episodic` (0.7: with
+`--inference.type=sync` and with chunk inference in a background thread)."""
 
 import json
 import os
@@ -13,7 +14,7 @@ import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from helpers import DEPLOYMENT_PREFIX, deploy_command, train_command
+from helpers import DEPLOYMENT_INFERENCE, DEPLOYMENT_PREFIX, deploy_command, train_command
 
 pytestmark = pytest.mark.slow
 BIN = Path(sys.executable).parent
@@ -96,10 +97,16 @@ def test_record_with_the_leader_writes_7d_action_and_state_and_both_cameras(reco
     assert tuple(image.shape) == (3, 48, 64) and float(image.std()) > 0.01  # a rendered scene, not blank
 
 
-def test_meat_trains_on_the_recording_and_drives_the_simulated_arm(recorded, tmp_path):
-    out = tmp_path / "train"
-    run(train_command(recorded, "local/lite6", out), tmp_path)
-    checkpoint = out / "checkpoints" / "last" / "pretrained_model"
+@pytest.fixture(scope="module")
+def trained_on_recording(recorded, tmp_path_factory) -> Path:
+    cwd = tmp_path_factory.mktemp("train")
+    run(train_command(recorded, "local/lite6", cwd / "train"), cwd)
+    return cwd / "train" / "checkpoints" / "last" / "pretrained_model"
+
+
+@pytest.mark.parametrize("inference", DEPLOYMENT_INFERENCE)
+def test_meat_trains_on_the_recording_and_drives_the_simulated_arm(trained_on_recording, inference, tmp_path):
+    checkpoint = trained_on_recording
     config = json.loads((checkpoint / "config.json").read_text())
     assert config["type"] == "meat"
     assert config["input_features"]["observation.state"]["shape"] == [7]
@@ -107,7 +114,7 @@ def test_meat_trains_on_the_recording_and_drives_the_simulated_arm(recorded, tmp
 
     repo_id = f"local/{DEPLOYMENT_PREFIX}lite6"
     flags = record_flags(tmp_path / "eval", repo_id, 1, 1.5)
-    output = run(deploy_command(ROBOT, checkpoint, flags, fps=20), tmp_path)
+    output = run(deploy_command(ROBOT, checkpoint, flags, fps=20, inference=inference), tmp_path)
     _, steps = tracking_error(output)
     assert steps >= 5  # the policy's actions reached the arm
     run_data = LeRobotDataset(repo_id, root=tmp_path / "eval", video_backend="pyav")
