@@ -111,13 +111,17 @@ def save_policy_checkpoint(policy, dataset_root: Path, out: Path, repo_id: str =
 LEROBOT_DEPLOYS_WITH_ROLLOUT = tuple(int(part) for part in version("lerobot").split(".")[:2]) >= (0, 5)
 # Each command wants its datasets' names to say what they are.
 DEPLOYMENT_PREFIX = "rollout_" if LEROBOT_DEPLOYS_WITH_ROLLOUT else "eval_"
-# LeRobot 0.7's lerobot-rollout picks its inference engine (`--inference.type`); `rtc` with RTC disabled is
-# chunk inference in a background thread, which ACT-style policies can use. None: the command has no choice.
+# LeRobot 0.7's lerobot-rollout picks its inference engine (`--inference.type`): inline (`sync`), chunk
+# inference in a background thread (`rtc` with RTC disabled, which ACT-style policies can use), or chunks from
+# `lerobot-policy-server` (`remote`, its flags given by the caller). None: the command has no choice (0.4).
 INFERENCE_FLAGS = {
     "sync": ["--inference.type=sync"],
     "background_chunks": ["--inference.type=rtc", "--inference.rtc.enabled=false"],
+    "remote": ["--inference.type=remote"],
 }
-DEPLOYMENT_INFERENCE = tuple(INFERENCE_FLAGS) if find_spec("lerobot.inference") else (None,)
+DEPLOYMENT_INFERENCE = (
+    tuple(INFERENCE_FLAGS) if find_spec("lerobot.inference") and find_spec("zenoh") else (None,)
+)
 
 
 def env_observation(observation: dict, env_cfg, raw_key: str):
@@ -148,18 +152,21 @@ def train_command(dataset_root: Path, repo_id: str, out: Path, policy: list[str]
 
 def deploy_command(
     robot_flags: list[str],
-    checkpoint: Path,
+    checkpoint: Path | None,
     dataset_flags: list[str],
     fps: int,
     inference: str | None = DEPLOYMENT_INFERENCE[0],
+    inference_flags: list[str] | None = None,
 ) -> list[str]:
     """The installed LeRobot's command that drives the robot with the checkpoint and records the episodes
     (`dataset_flags` name a repo id whose name starts with DEPLOYMENT_PREFIX), with the `inference` engine
-    of `INFERENCE_FLAGS` where the command has a choice."""
+    of `INFERENCE_FLAGS` (and `inference_flags`) where the command has a choice. A remote engine's server
+    holds the policy: then `checkpoint` is None."""
     bin_dir = Path(sys.executable).parent
     if LEROBOT_DEPLOYS_WITH_ROLLOUT:
         command = [str(bin_dir / "lerobot-rollout"), "--strategy.type=episodic", f"--fps={fps}"]
-        command += INFERENCE_FLAGS[inference] if inference else []
+        command += [*(INFERENCE_FLAGS[inference] if inference else []), *(inference_flags or [])]
     else:
         command = [str(bin_dir / "lerobot-record")]
-    return [*command, *robot_flags, f"--policy.path={checkpoint}", *dataset_flags]
+    policy = [f"--policy.path={checkpoint}"] if checkpoint is not None else []
+    return [*command, *robot_flags, *policy, *dataset_flags]

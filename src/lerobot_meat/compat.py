@@ -44,7 +44,12 @@ Items 1-8 arrived with LeRobot 0.5 / 0.6 and hold on 0.7; items 9-12 are new in 
    applied), where 0.4's return the gym env's own keys and `lerobot-eval` maps them.
 12. LeRobot 0.7 builds an env from its config's `sim_settings()` and reports the instruction found there as
    the env's `task_description` (the env's own attribute is not read): the lab's env configs add the task's
-   instruction to LeRobot's gym settings (`envs.configs.LabEnvConfig.sim_settings`).
+   instruction to LeRobot's gym settings (`envs.configs.LabEnvConfig.sim_settings`). Its `lerobot-eval`
+   also takes the eval videos from each observation's first image (it never calls `render()`): state-only
+   envs observe their video frame there (`envs.frames`), on 0.7 only.
+13. LeRobot 0.7's `lerobot-rollout --inference.type=remote` holds the robot between actions and refuses a
+   robot that declares no hold: the Lite 6 follower declares `supports_position_hold` (all its actions are
+   position targets).
 """
 
 import sys

@@ -1,13 +1,18 @@
 """The simulated Lite 6 through LeRobot's own commands, as subprocesses: `lerobot-teleoperate`,
 `lerobot-record` with the leader, `lerobot-train --policy.type=meat` on it, and the checkpoint deployed with
 `lerobot-record --policy.path` (LeRobot 0.4) or `lerobot-rollout --strategy.type=episodic` (0.7: with
-`--inference.type=sync` and with chunk inference in a background thread)."""
+`--inference.type=sync`, with chunk inference in a background thread, and with chunks served by
+`lerobot-policy-server` from another process over Zenoh on loopback)."""
 
 import json
 import os
 import re
+import socket
 import subprocess
 import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -67,6 +72,42 @@ def recorded(tmp_path_factory) -> Path:
     return cwd / "lite6"
 
 
+DEPLOYMENT, SEMANTICS = "meat_lite6", "lite6_follower_joint_positions"
+
+
+@contextmanager
+def policy_server(checkpoint: Path, cwd: Path) -> Iterator[tuple[str, Path]]:
+    """`lerobot-policy-server` serving the checkpoint on a free loopback port until the block ends; yields
+    its Zenoh endpoint and its log (DEBUG: the advertised contract is in it)."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        endpoint = f"tcp/127.0.0.1:{probe.getsockname()[1]}"
+    image = "shape: [48, 64, 3], dtype: uint8, kind: rgb, semantics: camera_hwc"
+    names = f"[{', '.join(KEYS)}]"
+    state = f"name: observation.state, shape: [7], dtype: float32, names: {names}, semantics: {SEMANTICS}"
+    cameras = [f"{{name: observation.images.{camera}, {image}}}" for camera in ("side", "front")]
+    features = f"[{{{state}}}, {', '.join(cameras)}]"
+    log = cwd / "policy_server.log"
+    command = [str(BIN / "lerobot-policy-server"), f"--deployment={DEPLOYMENT}", f"--semantics={SEMANTICS}",
+               f"--model.repo_or_path={checkpoint}", "--model.device=cpu", "--robot_type=lite6_follower",
+               f"--features={features}", "--action_feature.name=action", "--action_feature.shape=[7]",
+               "--action_feature.dtype=float32", f"--action_feature.names={names}",
+               f"--action_feature.semantics={SEMANTICS}", "--execution.action_fps=20", "--log_level=DEBUG",
+               f"--zenoh.listen_endpoints=[{endpoint}]"]  # fmt: skip
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_HOME": str(cwd / "hf_home")}
+    with log.open("w") as out:
+        server = subprocess.Popen(command, cwd=cwd, env=env, stdout=out, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 120
+        while "Policy server ready" not in log.read_text():
+            assert server.poll() is None and time.monotonic() < deadline, log.read_text()[-3000:]
+            time.sleep(0.5)
+        yield endpoint, log
+    finally:
+        server.terminate()
+        assert server.wait(timeout=60) == 0, log.read_text()[-3000:]
+
+
 def test_teleoperate_the_simulated_follower_tracks_the_simulated_leader(tmp_path):
     cmd = [str(BIN / "lerobot-teleoperate"), *ROBOT, *LEADER, "--fps=50", "--teleop_time_s=3"]
     error, steps = tracking_error(run(cmd, tmp_path))
@@ -114,9 +155,23 @@ def test_meat_trains_on_the_recording_and_drives_the_simulated_arm(trained_on_re
 
     repo_id = f"local/{DEPLOYMENT_PREFIX}lite6"
     flags = record_flags(tmp_path / "eval", repo_id, 1, 1.5)
-    output = run(deploy_command(ROBOT, checkpoint, flags, fps=20, inference=inference), tmp_path)
+    if inference == "remote":
+        with policy_server(checkpoint, tmp_path) as (endpoint, server_log):
+            served_by = {"deployment": DEPLOYMENT, "semantics": SEMANTICS, "endpoint": endpoint}
+            remote = [f"--inference.{key}={value}" for key, value in served_by.items()]
+            output = run(deploy_command(ROBOT, None, flags, 20, inference, remote), tmp_path)
+        served = server_log.read_text()
+        # The contract it advertised describes the checkpoint: 10-step chunks, all played, its features.
+        contract = re.search(r"capabilities=PolicyCapabilities\((.*)", served)
+        assert contract, served[-3000:]
+        for text in ("prediction_steps=10", "execution_steps=10", "'observation.state'",
+                     "'observation.images.side'", "'observation.images.front'", "name='action'"):  # fmt: skip
+            assert text in contract.group(1), (text, contract.group(1)[:2000])
+        assert "Session released" in served and "reason=client_close" in served, served[-3000:]
+    else:
+        output = run(deploy_command(ROBOT, checkpoint, flags, fps=20, inference=inference), tmp_path)
     _, steps = tracking_error(output)
-    assert steps >= 5  # the policy's actions reached the arm
+    assert steps >= 5, output[-3000:]  # the policy's actions reached the arm
     run_data = LeRobotDataset(repo_id, root=tmp_path / "eval", video_backend="pyav")
     frames = run_data.hf_dataset.with_format("numpy")
     action = np.stack(frames["action"])

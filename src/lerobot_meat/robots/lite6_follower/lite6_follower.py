@@ -42,6 +42,10 @@ class Lite6Follower(Robot):
 
     config_class = Lite6FollowerConfig
     name = "lite6_follower"
+    # Every action is a position target (joints and end effector, `*.pos`) that the controller keeps until the
+    # next one, so resending the last targets holds the arm: LeRobot 0.7's remote inference needs that hold
+    # for the ticks without a fresh action (compat, item 13).
+    supports_position_hold = True
 
     def __init__(self, config: Lite6FollowerConfig, api_factory=None):
         super().__init__(config)
