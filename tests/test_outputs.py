@@ -2,7 +2,7 @@
 
 import pytest
 
-from lerobot_meat.outputs import OutputInUseError, refuse_existing, writing_directory
+from lerobot_meat.outputs import DATASET, OutputInUseError, check_destination, writing_directory
 
 
 def test_a_failed_write_leaves_the_existing_output_and_no_partial(tmp_path):
@@ -26,8 +26,25 @@ def test_a_finished_write_replaces_the_output_and_cleans_up(tmp_path):
         assert not (root / "new.txt").exists()  # nothing appears at root before the end
     assert [p.name for p in tmp_path.iterdir()] == ["out"] and [p.name for p in root.iterdir()] == ["new.txt"]
     with pytest.raises(FileExistsError, match="pass --overwrite"):
-        refuse_existing(root, overwrite=False)
-    refuse_existing(root, overwrite=True)
+        check_destination(root, DATASET, overwrite=False)
+
+
+def test_overwrite_replaces_only_what_the_command_writes_and_never_an_input(tmp_path):
+    root = tmp_path / "out"
+    (root / "meta").mkdir(parents=True)
+    check_destination(tmp_path / "new", DATASET, overwrite=False, inputs=[tmp_path / "new" / "missing"])
+    refused = r"out is not a LeRobotDataset \(no meta/info.json; found meta/\)"
+    with pytest.raises(FileExistsError, match=refused):
+        check_destination(root, DATASET, overwrite=True)
+    (root / "meta" / "info.json").write_text("{}")
+    check_destination(root, DATASET, overwrite=True, inputs=[None, "user/repo"])
+    (tmp_path / "file").write_text("")
+    with pytest.raises(FileExistsError, match="file is a file, not a LeRobotDataset"):
+        check_destination(tmp_path / "file", DATASET, overwrite=True)
+    link = tmp_path / "link"
+    link.symlink_to(root)
+    with pytest.raises(FileExistsError, match=f"the destination {link} is the input {root}"):
+        check_destination(link, DATASET, overwrite=True, inputs=[root])
 
 
 def test_a_second_writer_of_the_same_output_is_refused_and_the_first_one_finishes(tmp_path):

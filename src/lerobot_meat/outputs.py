@@ -13,14 +13,94 @@ held.
 import contextlib
 import os
 import shutil
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 
-def refuse_existing(root: Path, overwrite: bool, flag: str = "--overwrite") -> None:
-    """Raise FileExistsError for an existing `root` unless `overwrite`."""
-    if Path(root).exists() and not overwrite:
-        raise FileExistsError(f"{root} already exists; pass {flag} to replace it")
+@dataclass(frozen=True)
+class OutputKind:
+    """What a command writes, and the files that recognise one: `--overwrite` replaces nothing else."""
+
+    name: str
+    markers: tuple[str, ...]
+
+
+DATASET = OutputKind("LeRobotDataset", ("meta/info.json",))
+CHECKPOINT = OutputKind("policy checkpoint", ("config.json", "model.safetensors"))
+
+
+class OutputConflictError(FileExistsError):
+    """The destination overlaps an input, or `--overwrite` would replace something the command did not write.
+
+    A FileExistsError, so every command that already reports an existing destination reports this too.
+    """
+
+
+def _overlap(destination: Path, source: Path) -> str | None:
+    """How `destination` and the existing `source` overlap, or None. Compared resolved, so a link or a
+    relative spelling of the same folder is caught too."""
+    dest, src = destination.resolve(), source.resolve()
+    if dest == src:
+        return "is"
+    if dest in src.parents:
+        return "contains"
+    if src in dest.parents:
+        return "lies inside"
+    return None
+
+
+def _listing(root: Path, limit: int = 5) -> str:
+    names = sorted(path.name + ("/" if path.is_dir() else "") for path in root.iterdir())
+    shown = ", ".join(names[:limit])
+    return f"found {shown}" + (f" and {len(names) - limit} more" if len(names) > limit else "")
+
+
+def check_destination(
+    destination: Path,
+    kind: OutputKind,
+    overwrite: bool,
+    inputs: Iterable[Path | str | None] = (),
+    flag: str = "--overwrite",
+) -> None:
+    """Refuse, before anything is read or written, a destination that would lose data.
+
+    Replacing `destination` removes it, and writing it creates `<destination>.partial` beside it, so it must
+    not be, contain or lie inside any existing input (inputs that are not local paths, such as Hub ids, are
+    skipped). An existing destination needs `overwrite`, and even then only one recognised as `kind` by its
+    marker files (or an empty folder) is replaced: a folder of other files is the user's, not this command's.
+
+    Raises:
+        OutputConflictError: an overlap with an input, or a destination `kind` does not recognise.
+        FileExistsError: `destination` exists and `overwrite` is false.
+    """
+    destination = Path(destination)
+    for source in inputs:
+        if source is None or not Path(source).exists():
+            continue
+        relation = _overlap(destination, Path(source))
+        if relation is not None:
+            raise OutputConflictError(
+                f"the destination {destination} {relation} the input {source}; "
+                "writing there would replace or delete the input, so choose a destination outside it"
+            )
+    if not destination.exists() and not destination.is_symlink():
+        return
+    if not overwrite:
+        raise FileExistsError(f"{destination} already exists; pass {flag} to replace it")
+    if not destination.is_dir():
+        raise OutputConflictError(
+            f"{destination} is a file, not a {kind.name}; {flag} replaces only a {kind.name} "
+            f"(a folder with {' and '.join(kind.markers)}), so remove it yourself or choose another "
+            "destination"
+        )
+    missing = [marker for marker in kind.markers if not (destination / marker).is_file()]
+    # An empty folder holds nothing to lose (say, one made ahead of the run).
+    if missing and any(destination.iterdir()):
+        raise OutputConflictError(
+            f"{destination} is not a {kind.name} (no {' or '.join(missing)}; {_listing(destination)}); "
+            f"{flag} replaces only a {kind.name}, so remove it yourself or choose another destination"
+        )
 
 
 class OutputInUseError(RuntimeError):

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from lerobot.configs.policies import PreTrainedConfig
 from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 from lerobot.policies.act.modeling_act import ACTPolicy
 from lerobot.policies.act.processor_act import make_act_pre_post_processors
@@ -65,6 +66,29 @@ def test_bad_checkpoints_and_existing_outputs_are_one_line(act_checkpoint, tmp_p
         err = capsys.readouterr().err.strip()
         assert err.startswith("lerobot-meat-upcycle: ") and message in err, err
     assert not (tmp_path / "z").exists() and not (tmp_path / "z.partial").exists()
+
+
+def test_an_output_dir_overlapping_the_act_checkpoint_or_not_a_checkpoint_is_refused(
+    act_checkpoint, tmp_path, capsys
+):
+    _, act_path = act_checkpoint
+    before = {path.name: path.read_bytes() for path in act_path.iterdir()}
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "results.csv").write_text("1,2")
+    cases = [
+        (act_path, f"the destination {act_path} is the input {act_path}"),
+        (act_path.parent, f"the destination {act_path.parent} contains the input {act_path}"),
+        (act_path / "meat", f"the destination {act_path / 'meat'} lies inside the input {act_path}"),
+        (mine, f"{mine} is not a policy checkpoint (no config.json or model.safetensors; found results.csv)"),
+    ]
+    for output_dir, message in cases:
+        assert main([f"--act.path={act_path}", f"--output-dir={output_dir}", "--overwrite"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("lerobot-meat-upcycle: ") and message in err and "\n" not in err, err
+    assert {path.name: path.read_bytes() for path in act_path.iterdir()} == before
+    assert (mine / "results.csv").read_text() == "1,2"
+    assert PreTrainedConfig.from_pretrained(act_path).type == "act"
 
 
 @pytest.mark.slow

@@ -5,7 +5,7 @@ from pathlib import Path
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.policies.act.modeling_act import ACTPolicy
 
-from lerobot_meat.outputs import refuse_existing, writing_directory
+from lerobot_meat.outputs import CHECKPOINT, check_destination, writing_directory
 from lerobot_meat.upcycling.upcycle import UpcyclingError, upcycle
 
 
@@ -26,7 +26,7 @@ def upcycle_checkpoint(
     from lerobot.policies.factory import make_pre_post_processors  # noqa: PLC0415
 
     output_dir = Path(output_dir)
-    refuse_existing(output_dir, overwrite)
+    check_destination(output_dir, CHECKPOINT, overwrite, inputs=(act_path,))
     try:
         config = PreTrainedConfig.from_pretrained(act_path)
     except Exception as error:  # a missing directory, an unknown Hub id, a broken config: one message

@@ -45,3 +45,10 @@ def lite6_episode():
         return action, qpos, qangl, images
 
     return write
+
+
+@pytest.fixture
+def dest(tmp_path_factory) -> Path:
+    """A destination outside `tmp_path`, for tests whose source is the whole `tmp_path` folder (a destination
+    inside the source is refused)."""
+    return tmp_path_factory.mktemp("dest") / "out"

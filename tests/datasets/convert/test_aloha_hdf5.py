@@ -43,12 +43,12 @@ def test_episodes_convert_with_their_values_and_images(tmp_path, aloha_episode, 
     np.testing.assert_array_equal(image, written[1][2]["cam_low"][3])
 
 
-def test_compressed_frames_decode_whatever_the_order_of_compress_len(tmp_path, aloha_episode):
+def test_compressed_frames_decode_whatever_the_order_of_compress_len(tmp_path, aloha_episode, dest):
     """ALOHA's recorder writes /compress_len rows in its camera list's order, not the group's."""
     cameras = ("cam_low", "cam_high", "cam_left_wrist")
     _, _, decoded = aloha_episode(tmp_path / "episode_0.hdf5", length=4, compress=True, cameras=cameras)
-    convert(get_layout("aloha-hdf5"), tmp_path, tmp_path / "out", progress=False)
-    dataset, _ = frames_of(tmp_path / "out")
+    convert(get_layout("aloha-hdf5"), tmp_path, dest, progress=False)
+    dataset, _ = frames_of(dest)
     for camera in cameras:
         image = dataset[2][f"observation.images.{camera}"].permute(1, 2, 0).numpy() * 255
         np.testing.assert_array_equal(image.round().astype(np.uint8), decoded[camera][2])
@@ -66,9 +66,9 @@ def test_cameras_are_chosen_and_resized(tmp_path, aloha_episode):
     assert "observation.velocity" not in dataset.features and dataset[0]["task"] == "hand the cube over"
 
 
-def test_cameras_can_be_stored_as_videos(tmp_path, aloha_episode):
+def test_cameras_can_be_stored_as_videos(tmp_path, aloha_episode, dest):
     aloha_episode(tmp_path / "episode_0.hdf5", length=10, cameras=("cam_high",))
-    summary = convert(get_layout("aloha-hdf5"), tmp_path, tmp_path / "out", video=True, progress=False)
-    dataset = LeRobotDataset("local/out", root=tmp_path / "out", video_backend="pyav")
+    summary = convert(get_layout("aloha-hdf5"), tmp_path, dest, video=True, progress=False)
+    dataset = LeRobotDataset("local/out", root=dest, video_backend="pyav")
     assert summary.video and dataset.meta.video_keys == ["observation.images.cam_high"]
     assert dataset[9]["observation.images.cam_high"].shape == (3, 24, 32)

@@ -14,17 +14,55 @@ from lerobot_meat.datasets.convert.cli import main
 BIN = Path(sys.executable).parent
 
 
-def test_bad_input_is_one_line_and_exit_code_2(tmp_path, capsys):
+def test_bad_input_is_one_line_and_exit_code_2(tmp_path, capsys, dest):
     (tmp_path / "episode_0.hdf5").write_text("not hdf5")
-    assert main(["aloha-hdf5", str(tmp_path), str(tmp_path / "out"), "--no-progress"]) == 2
+    assert main(["aloha-hdf5", str(tmp_path), str(dest), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("lerobot-meat-convert: ") and "not an HDF5 file" in err and "\n" not in err
     with pytest.raises(SystemExit):
-        main(["aloha-hdf5", str(tmp_path), str(tmp_path / "out"), "--image-height", "10"])
+        main(["aloha-hdf5", str(tmp_path), str(dest), "--image-height", "10"])
     assert "--image-height and --image-width go together" in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        main(["rlds", str(tmp_path), str(tmp_path / "out")])
+        main(["rlds", str(tmp_path), str(dest)])
     assert "invalid choice: 'rlds'" in capsys.readouterr().err
+
+
+def _episodes(folder: Path, aloha_episode) -> list[Path]:
+    folder.mkdir(parents=True)
+    for i in range(2):
+        aloha_episode(folder / f"episode_{i}.hdf5", length=4, seed=i)
+    return sorted(folder.iterdir())
+
+
+@pytest.mark.parametrize(
+    ("destination", "relation"),
+    [(".", "is"), ("..", "contains"), ("out", "lies inside")],
+    ids=["is-the-source", "contains-the-source", "inside-the-source"],
+)
+def test_a_destination_overlapping_the_source_is_refused_and_the_source_kept(
+    tmp_path, aloha_episode, capsys, destination, relation
+):
+    source = tmp_path / "data" / "aloha"
+    episodes = _episodes(source, aloha_episode)
+    (tmp_path / "data" / "meta").mkdir()
+    (tmp_path / "data" / "meta" / "info.json").write_text("{}")  # so only the overlap can refuse it
+    dest = (source / destination).resolve()
+    assert main(["aloha-hdf5", str(source), str(dest), "--overwrite", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"the destination {dest} {relation} the input {source}" in err and "\n" not in err, err
+    assert sorted(source.iterdir()) == episodes and not dest.with_name(dest.name + ".partial").exists()
+
+
+def test_overwrite_refuses_a_folder_that_is_not_a_dataset(tmp_path, aloha_episode, capsys):
+    source = tmp_path / "aloha"
+    _episodes(source, aloha_episode)
+    mine = tmp_path / "mine"
+    (mine / "notes").mkdir(parents=True)
+    (mine / "thesis.tex").write_text("years of work")
+    assert main(["aloha-hdf5", str(source), str(mine), "--overwrite", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"{mine} is not a LeRobotDataset (no meta/info.json; found notes/, thesis.tex)" in err, err
+    assert (mine / "thesis.tex").read_text() == "years of work"
 
 
 def test_help_lists_the_layouts():

@@ -43,20 +43,22 @@ BROKEN = [
 
 
 @pytest.mark.parametrize("edit, message", BROKEN)
-def test_a_broken_episode_is_refused_naming_its_file_and_dataset(tmp_path, aloha_episode, edit, message):
+def test_a_broken_episode_is_refused_naming_its_file_and_dataset(
+    tmp_path, aloha_episode, edit, message, dest
+):
     aloha_episode(tmp_path / "episode_0.hdf5")
     aloha_episode(tmp_path / "episode_1.hdf5")
     break_file(tmp_path / "episode_1.hdf5", edit)
     with pytest.raises(ConversionError, match=message) as error:
-        convert(ALOHA, tmp_path, tmp_path / "out", progress=False)
+        convert(ALOHA, tmp_path, dest, progress=False)
     assert "episode_1.hdf5" in str(error.value)
-    assert not (tmp_path / "out").exists() and not (tmp_path / "out.partial").exists()
+    assert not dest.exists() and not dest.with_name("out.partial").exists()
 
 
-def test_files_that_are_not_hdf5_and_empty_folders_are_refused(tmp_path):
+def test_files_that_are_not_hdf5_and_empty_folders_are_refused(tmp_path, dest):
     (tmp_path / "episode_0.hdf5").write_text("not hdf5")
     with pytest.raises(ConversionError, match=r"episode_0.hdf5: not an HDF5 file"):
-        convert(ALOHA, tmp_path, tmp_path / "out", progress=False)
+        convert(ALOHA, tmp_path, dest, progress=False)
     (tmp_path / "empty").mkdir()
     with pytest.raises(ConversionError, match="no .hdf5/.h5 episode files"):
         convert(ALOHA, tmp_path / "empty", tmp_path / "out", progress=False)
@@ -64,36 +66,36 @@ def test_files_that_are_not_hdf5_and_empty_folders_are_refused(tmp_path):
         convert(ALOHA, tmp_path / "missing", tmp_path / "out", progress=False)
 
 
-def test_episodes_must_agree_on_cameras_and_sizes(tmp_path, aloha_episode):
+def test_episodes_must_agree_on_cameras_and_sizes(tmp_path, aloha_episode, dest):
     aloha_episode(tmp_path / "episode_0.hdf5")
     aloha_episode(tmp_path / "episode_1.hdf5", image_shape=(20, 32, 3))
     with pytest.raises(ConversionError, match=r"episode_1.hdf5: camera 'cam_high' frames are \(20, 32, 3\)"):
-        convert(ALOHA, tmp_path, tmp_path / "out", progress=False)
+        convert(ALOHA, tmp_path, dest, progress=False)
     with pytest.raises(
         ConversionError, match=r"no camera \['wrist'\]; its cameras are \['cam_high', 'cam_low'\]"
     ):
-        convert(ALOHA, tmp_path, tmp_path / "out", ConvertOptions(cameras=("wrist",)), progress=False)
+        convert(ALOHA, tmp_path, dest, ConvertOptions(cameras=("wrist",)), progress=False)
     # Resizing every camera to one size makes different stored sizes fine.
-    convert(ALOHA, tmp_path, tmp_path / "out", ConvertOptions(image_size=(10, 16)), progress=False)
-    assert LeRobotDataset("local/out", root=tmp_path / "out")[0]["observation.images.cam_high"].shape == (
+    convert(ALOHA, tmp_path, dest, ConvertOptions(image_size=(10, 16)), progress=False)
+    assert LeRobotDataset("local/out", root=dest)[0]["observation.images.cam_high"].shape == (
         3,
         10,
         16,
     )
     aloha_episode(tmp_path / "episode_1.hdf5", cameras=("cam_high",))
     with pytest.raises(ConversionError, match=r"episode_1.hdf5: no camera 'cam_low'"):
-        convert(ALOHA, tmp_path, tmp_path / "out2", progress=False)
+        convert(ALOHA, tmp_path, dest.with_name("out2"), progress=False)
 
 
-def test_a_truncated_file_is_refused_naming_it(tmp_path, aloha_episode):
+def test_a_truncated_file_is_refused_naming_it(tmp_path, aloha_episode, dest):
     path = tmp_path / "episode_0.hdf5"
     aloha_episode(path)
     path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
     with pytest.raises(ConversionError, match=r"episode_0.hdf5: (cannot be read as HDF5|not an HDF5 file)"):
-        convert(ALOHA, tmp_path, tmp_path / "out", progress=False)
+        convert(ALOHA, tmp_path, dest, progress=False)
 
 
-def test_lite6_vectors_must_be_7d_and_other_datasets_cameras(tmp_path, lite6_episode):
+def test_lite6_vectors_must_be_7d_and_other_datasets_cameras(tmp_path, lite6_episode, dest):
     lite6 = get_layout("lite6-hdf5")
     for edit, message in [
         (replace("qpos", np.zeros((10, 6))), r"'qpos' has shape \(10, 6\); expected \(T, 7\)"),
@@ -105,7 +107,7 @@ def test_lite6_vectors_must_be_7d_and_other_datasets_cameras(tmp_path, lite6_epi
         lite6_episode(tmp_path / "episode_0.hdf5")
         break_file(tmp_path / "episode_0.hdf5", edit)
         with pytest.raises(ConversionError, match=message):
-            convert(lite6, tmp_path, tmp_path / "out", progress=False)
+            convert(lite6, tmp_path, dest, progress=False)
 
 
 def test_layouts_are_found_by_module():
@@ -124,13 +126,18 @@ def test_an_existing_destination_is_kept_unless_overwrite(tmp_path, aloha_episod
     with pytest.raises(FileExistsError, match="--overwrite"):
         convert(ALOHA, tmp_path / "episode_0.hdf5", tmp_path / "out", progress=False)
     assert (tmp_path / "out" / "keep.txt").read_text() == "mine"
+    # --overwrite replaces a dataset, never a folder of someone's files
+    refused = r"out is not a LeRobotDataset \(no meta/info.json; found keep.txt\)"
+    with pytest.raises(FileExistsError, match=refused):
+        convert(ALOHA, tmp_path / "episode_0.hdf5", tmp_path / "out", overwrite=True, progress=False)
+    assert (tmp_path / "out" / "keep.txt").read_text() == "mine"
+    (tmp_path / "out" / "keep.txt").unlink()
     convert(ALOHA, tmp_path / "episode_0.hdf5", tmp_path / "out", overwrite=True, progress=False)
-    assert (
-        not (tmp_path / "out" / "keep.txt").exists() and (tmp_path / "out" / "meta" / "info.json").is_file()
-    )
+    convert(ALOHA, tmp_path / "episode_0.hdf5", tmp_path / "out", overwrite=True, progress=False)
+    assert (tmp_path / "out" / "meta" / "info.json").is_file()
 
 
-def test_an_interrupted_conversion_leaves_no_dataset(tmp_path, aloha_episode, monkeypatch):
+def test_an_interrupted_conversion_leaves_no_dataset(tmp_path, aloha_episode, monkeypatch, dest):
     for i in range(3):
         aloha_episode(tmp_path / f"episode_{i}.hdf5", length=4, seed=i)
     real = convert_module._episode_frames
@@ -144,8 +151,8 @@ def test_an_interrupted_conversion_leaves_no_dataset(tmp_path, aloha_episode, mo
 
     monkeypatch.setattr(convert_module, "_episode_frames", interrupt_on_third)
     with pytest.raises(KeyboardInterrupt):
-        convert(ALOHA, tmp_path, tmp_path / "out", progress=False)
-    assert not (tmp_path / "out").exists() and not (tmp_path / "out.partial").exists()
+        convert(ALOHA, tmp_path, dest, progress=False)
+    assert not dest.exists() and not dest.with_name("out.partial").exists()
 
 
 def test_read_ahead_workers_give_the_same_dataset(tmp_path, aloha_episode):

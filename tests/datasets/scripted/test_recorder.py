@@ -57,7 +57,20 @@ def test_existing_root_is_refused_unless_overwrite(tmp_path):
         RecordingConfig("transfer_cube", root)
     with pytest.raises(SystemExit):
         cli.parse_args(["--task", "transfer_cube", "--dataset.root", str(root)])
-    RecordingConfig("transfer_cube", root, overwrite=True)  # allowed
+    RecordingConfig("transfer_cube", root, overwrite=True)  # allowed: an empty folder holds nothing to lose
+
+
+def test_overwrite_refuses_a_root_that_is_not_a_dataset(tmp_path, capsys):
+    root = tmp_path / "home"
+    root.mkdir()
+    (root / "photos").mkdir()
+    refused = r"home is not a LeRobotDataset \(no meta/info.json; found photos/\)"
+    with pytest.raises(FileExistsError, match=refused):
+        RecordingConfig("transfer_cube", root, overwrite=True)
+    with pytest.raises(SystemExit) as exit_info:
+        cli.parse_args(["--task", "transfer_cube", f"--dataset.root={root}", "--overwrite"])
+    assert exit_info.value.code == 2 and "is not a LeRobotDataset" in capsys.readouterr().err
+    assert (root / "photos").is_dir()
 
 
 def test_an_interrupted_recording_leaves_no_dataset(tmp_path, monkeypatch):

@@ -17,7 +17,7 @@ from tqdm.auto import tqdm
 from lerobot_meat.datasets.convert.layout import ConversionError, ConvertOptions, EpisodeInfo, Layout
 from lerobot_meat.datasets.writing import writing_dataset
 from lerobot_meat.observation import IMAGE_KEY_PREFIX
-from lerobot_meat.outputs import refuse_existing
+from lerobot_meat.outputs import DATASET, check_destination
 
 
 @dataclass(frozen=True)
@@ -133,11 +133,13 @@ def convert(
     Raises:
         ConversionError: bad source data, before anything is written where the check can be made up front.
         FileExistsError: `destination` exists and `overwrite` is false.
+        OutputConflictError: `destination` is, contains or lies inside `source`, or `overwrite` would replace
+            a folder that is not a LeRobotDataset.
     """
     start = time.perf_counter()
     options = options or ConvertOptions()
     destination = Path(destination)
-    refuse_existing(destination, overwrite)
+    check_destination(destination, DATASET, overwrite, inputs=(source, options.minari_root))
     paths = layout.find_episodes(source)
     infos = [
         info

@@ -1,6 +1,6 @@
 """The option checks that every scripted recorder's config shares (light: no simulator import)."""
 
-from lerobot_meat.outputs import refuse_existing
+from lerobot_meat.outputs import DATASET, check_destination
 
 
 def check_recording_options(config) -> None:
@@ -13,6 +13,6 @@ def check_recording_options(config) -> None:
         raise ValueError(f"--dataset.num_episodes must be >= 1, got {config.num_episodes}")
     if config.episode_length is not None and config.episode_length < 1:
         raise ValueError(f"--episode-length must be >= 1, got {config.episode_length}")
-    refuse_existing(config.root, config.overwrite)
+    check_destination(config.root, DATASET, config.overwrite)
     if config.repo_id is None:
         config.repo_id = f"local/{config.root.name}"
