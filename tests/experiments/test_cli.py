@@ -51,6 +51,32 @@ def test_aggregate_writes_the_results_of_what_exists(tmp_path, plan_dict, write_
     ]
 
 
+def test_run_exits_1_naming_each_failed_run_and_its_real_error(
+    tmp_path, plan_dict, fake_clis, quiet, monkeypatch, capsys
+):
+    from lerobot_meat.experiments import cli
+
+    path = tmp_path / "plan.json"
+    path.write_text(json.dumps(plan_dict))
+    usage = "usage: lerobot-train [-h] [--policy.type {act,meat}] " + "[--flag FLAG] " * 40
+    error = "lerobot-train: error: unrecognized arguments: --policy.load_balancin=aux_free"
+    fake = fake_clis(fail={"--policy.type=meat": f"{usage}\n{error}\n"})
+    monkeypatch.setattr(cli, "make_executor", lambda plan, args: quiet(fake))
+    argv = ["run", str(path), "--output-dir", str(tmp_path / "out"), "--no-progress"]
+    assert main(argv) == 1
+    captured = capsys.readouterr()
+    last = captured.err.strip().splitlines()[-1]
+    assert last == (
+        "lerobot-meat-experiment: 1 of 2 runs failed: transfer_cube/meat/seed_0 "
+        f"(train exited with code 1: {error})"
+    )
+    assert f"| transfer_cube/meat/seed_0 | train | train exited with code 1: {error} |" in captured.out
+    # a failed run skipped by --skip-failed is still a failure of the plan; once it succeeds, 0
+    assert main([*argv, "--skip-failed"]) == 1
+    monkeypatch.setattr(cli, "make_executor", lambda plan, args: quiet(fake_clis()))
+    assert main(argv) == 0
+
+
 def test_python_dash_m_runs_the_cli():
     result = subprocess.run(
         [sys.executable, "-m", "lerobot_meat.experiments", "validate", str(PLANS / "gpu_paper.yaml")],

@@ -22,18 +22,25 @@ from lerobot_meat.experiments.execute import dry_run, execute_plan
 from lerobot_meat.experiments.executors import Executor, ExecutorError, LocalExecutor
 from lerobot_meat.experiments.plan import EXECUTOR_TYPES, Plan, PlanError, load_plan, select_runs
 from lerobot_meat.experiments.report import write_results
-from lerobot_meat.experiments.store import Layout
+from lerobot_meat.experiments.store import Layout, error_line
 
 PROG = "lerobot-meat-experiment"
+EXIT_CODES = (
+    "exit status: 0 when every selected run is done, 1 when any failed (including one failed before and "
+    "skipped by --skip-failed; stderr's last line names each with its last error line), 2 for a bad plan "
+    "or flag, 130 on Ctrl-C (no unfinished run is marked done)"
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog=PROG, description="A resumable experiment harness for MEAT against ACT (paper Tables 1 and 3)."
+        prog=PROG,
+        description="A resumable experiment harness for MEAT against ACT (paper Tables 1 and 3).",
+        epilog=EXIT_CODES,
     )
     commands = parser.add_subparsers(dest="command", required=True)
     run = commands.add_parser(
-        "run", help="execute the plan's runs (finished ones are skipped), then aggregate"
+        "run", help="execute the plan's runs (finished ones are skipped), then aggregate", epilog=EXIT_CODES
     )
     run.add_argument("plan", type=Path)
     run.add_argument("--output-dir", type=Path, default=None, help="default: the plan's output_dir")
@@ -222,7 +229,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         skipped = sum(status.skipped for status in statuses.values())
         print(f"{len(statuses)} runs: {done} done ({skipped} skipped as finished or failed before), "
               f"{len(statuses) - done} failed")  # fmt: skip
+        failed = [status for status in statuses.values() if not status.done]
+    else:
+        failed = []
     write_results(plan, layout.root)
     print(layout.results_md.read_text())
     print(f"written: {layout.results_md}, {layout.results_json}")
+    if failed:
+        # Last, on stderr: what a shell chain or a CI log shows of a run that did not finish.
+        reasons = "; ".join(f"{status.run} ({error_line(status.error) or 'no error recorded'})"
+                            for status in failed)  # fmt: skip
+        print(f"{PROG}: {len(failed)} of {len(statuses)} runs failed: {reasons}", file=sys.stderr)
+        return 1
     return 0

@@ -11,7 +11,7 @@ from lerobot_meat.experiments.aggregate import (
     collect_chunk_errors,
 )
 from lerobot_meat.experiments.plan import Plan
-from lerobot_meat.experiments.store import Layout, write_json
+from lerobot_meat.experiments.store import Layout, error_line, write_json
 from lerobot_meat.tasks import TASKS
 
 
@@ -137,7 +137,7 @@ def results_markdown(results: Results, title: str = "") -> str:
         lines.append("## Failed runs (excluded from every table)\n")
         lines.append("| run | stage | error |\n|---|---|---|")
         for status in results.failed:
-            error = " ".join(str(status.error or "").split())[:300].replace("|", "\\|")
+            error = error_line(status.error)[:300].replace("|", "\\|")
             lines.append(f"| {status.run} | {status.failed_stage or ''} | {error} |")
         lines.append("")
     if results.pending:

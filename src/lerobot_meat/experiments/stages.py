@@ -33,7 +33,7 @@ from lerobot_meat.experiments.commands import (
     start_checkpoint,
 )
 from lerobot_meat.experiments.plan import Plan, Run
-from lerobot_meat.experiments.store import Layout
+from lerobot_meat.experiments.store import STDERR_TAIL, Layout
 
 # Runs one command with its stdout / stderr written to the two files and returns its exit code.
 CommandRunner = Callable[[Sequence[str], Path, Path, float | None], int]
@@ -130,7 +130,7 @@ class Stage:
         start = time.monotonic()
         code = runner(self.command, log_dir / f"{self.name}.stdout.log", stderr, timeout)
         if code != 0:
-            raise StageError(f"{self.name} exited with code {code}; stderr tail:\n{_tail(stderr)}")
+            raise StageError(f"{self.name} exited with code {code}{STDERR_TAIL}\n{_tail(stderr)}")
         produced = self.produced or self.output
         try:
             self.verify(produced)

@@ -71,6 +71,19 @@ class Layout:
         return self.run_dir(run) / "train" / "checkpoints" / name / "pretrained_model"
 
 
+STDERR_TAIL = "; stderr tail:"  # ends the first line of a failed command's error, before its stderr
+
+
+def error_line(error: str | None) -> str:
+    """A failure's message as one line. Where a command's stderr follows its first line (the stage and its
+    exit code), that stderr's last line: the real error is there, as argparse prints its usage text first
+    and a traceback its frames first, so the start of the tail says nothing."""
+    lines = [line.strip() for line in (error or "").splitlines() if line.strip()]
+    if len(lines) > 1 and lines[0].endswith(STDERR_TAIL):
+        return f"{lines[0].removesuffix(STDERR_TAIL)}: {lines[-1]}"
+    return " ".join(lines)
+
+
 def now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 

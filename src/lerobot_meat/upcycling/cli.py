@@ -14,6 +14,10 @@ def build_parser() -> argparse.ArgumentParser:
         prog="lerobot-meat-upcycle",
         description="Sparse upcycling: every ACT weight kept, each routed expert initialized from ACT's FFN. "
         "Fine-tune the result with lerobot-train --policy.path=<output dir>.",
+        epilog="exit status: 0 when the checkpoint is written; 2 for a bad flag, an --act.path that is not "
+        "an ACT checkpoint or does not load, or an --output-dir that exists (without --overwrite), overlaps "
+        "--act.path or is not a policy checkpoint; 130 on Ctrl-C (no --output-dir is left, an existing one "
+        "is kept)",
     )
     parser.add_argument(
         "--act.path", dest="act_path", required=True, help="ACT checkpoint dir or Hub repo id"
@@ -67,6 +71,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (UpcyclingError, ValueError, FileExistsError) as error:
         print(f"lerobot-meat-upcycle: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"lerobot-meat-upcycle: interrupted; nothing was written to {args.output_dir}", file=sys.stderr)
+        return 130
     print(f"MEAT checkpoint upcycled from {args.act_path}: {out}")
     return 0
 

@@ -65,6 +65,22 @@ def test_overwrite_refuses_a_folder_that_is_not_a_dataset(tmp_path, aloha_episod
     assert (mine / "thesis.tex").read_text() == "years of work"
 
 
+def test_ctrl_c_exits_130_with_one_line_and_leaves_no_dataset(tmp_path, aloha_episode, monkeypatch, capsys):
+    from lerobot_meat.datasets.convert import convert as convert_module
+
+    source = tmp_path / "aloha"
+    _episodes(source, aloha_episode)
+
+    def interrupted(*args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(convert_module, "_episode_frames", interrupted)
+    dest = tmp_path / "out"
+    assert main(["aloha-hdf5", str(source), str(dest), "--no-progress"]) == 130
+    assert capsys.readouterr().err == f"lerobot-meat-convert: interrupted; nothing was written to {dest}\n"
+    assert not dest.exists() and not dest.with_name("out.partial").exists()
+
+
 def test_help_lists_the_layouts():
     result = subprocess.run([str(BIN / "lerobot-meat-convert"), "--help"], capture_output=True, text=True)
     assert result.returncode == 0 and "aloha-hdf5" in result.stdout and "lite6-hdf5" in result.stdout

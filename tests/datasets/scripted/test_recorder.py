@@ -93,3 +93,20 @@ def test_an_interrupted_recording_leaves_no_dataset(tmp_path, monkeypatch):
     assert not root.exists() and not root.with_name("tc.partial").exists()
     with pytest.raises(Exception):  # noqa: B017 - nothing there to load
         LeRobotDataset("local/tc", root=root)
+
+
+def test_ctrl_c_on_the_command_exits_130_with_one_line_after_cleanup(tmp_path, monkeypatch, capsys):
+    root = tmp_path / "tc"
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(recorder, "run_scripted_episode", interrupted)
+    argv = ["--task=transfer_cube", f"--dataset.root={root}", "--cameras=none", "--environment-state"]
+    assert cli.main(argv) == 130
+    expected = (
+        f"lerobot-meat-scripted: interrupted; nothing was written to {root} (an existing dataset is kept)"
+    )
+    err = capsys.readouterr().err
+    assert err.splitlines()[-1] == expected and "Traceback" not in err  # after the progress bar
+    assert not root.exists() and not root.with_name("tc.partial").exists()

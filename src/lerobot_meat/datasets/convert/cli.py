@@ -19,7 +19,9 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=f"layouts:\n{listing}\n\nSRC is one episode file or a folder of them (natural order: "
         "episode_2 before episode_10); a robomimic SRC is its one HDF5 file of demos (docs/robomimic.md). "
         "A minari SRC is a dataset id (D4RL/kitchen/complete-v2) or a dataset folder (docs/kitchen.md). "
-        "docs/converters.md has the layouts in full.",
+        "docs/converters.md has the layouts in full.\n\nexit status: 0 when DST is written; 2 for bad "
+        "source data, a bad flag, or a DST that exists (without --overwrite), overlaps SRC or is not a "
+        "LeRobotDataset; 130 on Ctrl-C (no DST is left, and an existing one is kept).",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("layout", choices=list(layouts()), help="the source layout (see below)")
@@ -105,6 +107,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ConversionError, FileExistsError) as error:
         print(f"lerobot-meat-convert: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        # The partial output is already removed on the way out; a traceback would add nothing.
+        print(
+            f"lerobot-meat-convert: interrupted; nothing was written to {args.destination}", file=sys.stderr
+        )
+        return 130
     print(json.dumps(summary.to_dict(), indent=1))
     print(
         f"{summary.episodes} episodes, {summary.frames} frames -> {summary.destination} "

@@ -2,12 +2,17 @@
 
 import argparse
 import logging
+import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from lerobot_meat.datasets.scripted.policies import SCRIPTS
 from lerobot_meat.datasets.scripted.recorder import RecordingConfig, record_scripted_dataset
 from lerobot_meat.observation import ObservationSpec
 from lerobot_meat.tasks import ALOHA_CAMERAS, KITCHEN_CAMERAS, kitchen_task_set
+
+if TYPE_CHECKING:
+    from lerobot_meat.datasets.scripted.kitchen_recorder import KitchenRecordingConfig
 
 KITCHEN = "franka_kitchen"  # its script and recorder load the kitchen simulation only when asked for
 
@@ -17,6 +22,8 @@ def parse_args(argv: list[str] | None = None):
     parser = argparse.ArgumentParser(
         prog="lerobot-meat-scripted",
         description="Record scripted ALOHA or Franka Kitchen demonstrations as a LeRobotDataset.",
+        epilog="exit status: 0 when the dataset is written, 2 for a bad flag or --dataset.root, 130 on "
+        "Ctrl-C (nothing is left at --dataset.root, and an existing dataset there is kept)",
     )
     parser.add_argument("--task", required=True, choices=[*sorted(SCRIPTS), KITCHEN])
     # The dataset's own settings are spelled as lerobot-record spells them.
@@ -87,9 +94,24 @@ def parse_args(argv: list[str] | None = None):
         parser.error(str(error))
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING)
     cfg = parse_args(argv)
+    try:
+        record(cfg)
+    except KeyboardInterrupt:
+        # The recorder has already removed its partial output on the way out; a traceback would add nothing.
+        print(
+            f"lerobot-meat-scripted: interrupted; nothing was written to {cfg.root} (an existing dataset is "
+            "kept)",
+            file=sys.stderr,
+        )
+        return 130
+    return 0
+
+
+def record(cfg: "RecordingConfig | KitchenRecordingConfig") -> None:
+    """Record the dataset `cfg` describes and print its summary line."""
     if not isinstance(cfg, RecordingConfig):
         from lerobot_meat.datasets.scripted.kitchen_recorder import record_kitchen_dataset  # noqa: PLC0415
 
@@ -108,4 +130,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
