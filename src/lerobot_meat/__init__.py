@@ -12,7 +12,7 @@ from importlib import import_module
 from typing import Any
 
 from lerobot_meat.configuration_meat import MEATConfig
-from lerobot_meat.modeling_meat import MEATPolicy, parameter_counts
+from lerobot_meat.modeling_meat import CheckpointError, MEATPolicy, parameter_counts
 from lerobot_meat.moe import FeedForward, RoutingDecision, SparseMoE
 from lerobot_meat.processor_meat import make_meat_pre_post_processors
 
@@ -37,6 +37,7 @@ def __dir__() -> list[str]:
 
 __all__ = [
     "AlohaFastEnv",
+    "CheckpointError",
     "FeedForward",
     "MEATConfig",
     "MEATPolicy",

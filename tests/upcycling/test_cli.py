@@ -91,6 +91,20 @@ def test_an_output_dir_overlapping_the_act_checkpoint_or_not_a_checkpoint_is_ref
     assert PreTrainedConfig.from_pretrained(act_path).type == "act"
 
 
+def test_a_truncated_act_checkpoint_is_one_line_and_exit_code_2(act_checkpoint, tmp_path, capsys):
+    _, act_path = act_checkpoint
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    for path in act_path.iterdir():
+        (broken / path.name).write_bytes(path.read_bytes())
+    weights = broken / "model.safetensors"
+    weights.write_bytes(weights.read_bytes()[:1000])
+    assert main([f"--act.path={broken}", f"--output-dir={tmp_path / 'meat'}"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"lerobot-meat-upcycle: {weights} cannot be read as safetensors weights"), err
+    assert "\n" not in err and not (tmp_path / "meat").exists()
+
+
 @pytest.mark.slow
 def test_lerobot_train_fine_tunes_the_upcycled_checkpoint(act_checkpoint, tmp_path):
     dataset, act_path = act_checkpoint

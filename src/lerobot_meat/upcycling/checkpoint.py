@@ -5,8 +5,13 @@ from pathlib import Path
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.policies.act.modeling_act import ACTPolicy
 
+from lerobot_meat.modeling_meat import CheckedWeights, CheckpointError
 from lerobot_meat.outputs import CHECKPOINT, check_destination, writing_directory
 from lerobot_meat.upcycling.upcycle import UpcyclingError, upcycle
+
+
+class _CheckedACTPolicy(CheckedWeights, ACTPolicy):
+    """ACT whose weights file is checked as MEAT's is, so a truncated or mismatched one is one message."""
 
 
 def upcycle_checkpoint(
@@ -33,7 +38,10 @@ def upcycle_checkpoint(
         raise UpcyclingError(f"{act_path}: cannot load a policy config ({error})") from error
     if config.type != "act":
         raise UpcyclingError(f"{act_path} is a {config.type!r} checkpoint; upcycling needs an ACT checkpoint")
-    act = ACTPolicy.from_pretrained(act_path, config=config)
+    try:
+        act = _CheckedACTPolicy.from_pretrained(act_path, config=config)
+    except CheckpointError as error:
+        raise UpcyclingError(str(error)) from error
     meat = upcycle(act, noise_std=noise_std, seed=seed, **meat_options)
     with writing_directory(output_dir) as partial:
         meat.save_pretrained(partial)
