@@ -157,6 +157,8 @@ def test_targets_are_clipped_per_step_and_into_the_workspace_limits(arms):
         ({"joint2.pos": float("nan")}, "not finite"),
         ({"joint5.pos": 2.5}, "outside the Lite 6's limits"),
         ({"gripper.pos": 3.0}, r"must be within \[-0.5, 1.5\]"),
+        ({"joint7.pos": 0.0}, r"\['joint7.pos'\] that are not the Lite 6 follower's action features"),
+        ({"joint2.pos": "0.5"}, r"`joint2.pos` must be a number, got str '0.5'"),
     ],
 )
 def test_nan_and_out_of_range_actions_are_refused_before_the_arm_moves(arms, bad, message):

@@ -1,14 +1,17 @@
 """The follower's safety checks, the same on the real and the simulated arm.
 
 Three layers, applied to every action in this order:
-1. refused (an `UnsafeActionError` naming the key): a missing key, a NaN or infinite value, a joint target
+1. refused (an `UnsafeActionError` naming the key): a missing key or one that is not an action feature, a
+   value that is not a number (a string, a bool), a NaN or infinite value, a joint target
    outside the arm's limits, an end-effector value outside [-0.5, 1.5] (it is thresholded at 0.5);
 2. clipped into the configured workspace limits (`joint_limits`, narrower than the arm's);
 3. clipped to at most `max_relative_target` radians from the present joint positions per control step, the
    way LeRobot's `max_relative_target` caps its followers.
 """
 
+import contextlib
 import logging
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,12 +69,33 @@ class SafetyLimits:
         return cls(lower=lower, upper=upper, max_step=max_step)
 
 
+def _number(key: str, value: object) -> float:
+    """`value` as a float, or an `UnsafeActionError` naming `key`: a string or a bool is not a joint target,
+    even where `float()` would take it."""
+    if not isinstance(value, numbers.Real) and hasattr(value, "item"):
+        # A one-element array or tensor, as a policy's output may come; more elements are refused below.
+        with contextlib.suppress(ValueError, RuntimeError):
+            value = value.item()
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise UnsafeActionError(
+            f"the action's `{key}` must be a number, got {type(value).__name__} {value!r}"
+        )
+    return float(value)
+
+
 def parse_action(action: dict[str, float]) -> tuple[np.ndarray, float]:
     """The joints (6,) and end-effector value of a 7-key action, or an `UnsafeActionError`."""
     missing = [key for key in KEYS if key not in action]
     if missing:
         raise UnsafeActionError(f"the action lacks {missing}; a Lite 6 action has the keys {list(KEYS)}")
-    values = np.array([float(action[key]) for key in KEYS], dtype=np.float64)
+    # A key the arm does not have is a caller's mistake (a misspelt or another robot's action), never
+    # something to drop silently while the rest moves the arm.
+    unknown = [key for key in action if key not in KEYS]
+    if unknown:
+        raise UnsafeActionError(
+            f"the action has keys {unknown} that are not the Lite 6 follower's action features {list(KEYS)}"
+        )
+    values = np.array([_number(key, action[key]) for key in KEYS], dtype=np.float64)
     if not np.isfinite(values).all():
         bad = [key for key, value in zip(KEYS, values, strict=True) if not np.isfinite(value)]
         raise UnsafeActionError(
