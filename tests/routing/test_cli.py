@@ -39,7 +39,7 @@ def test_env_flags_parse_into_the_env_types_config_as_lerobot_eval_parses_them()
         parse_env_config(["--env.type=aloha_fast", "--env.cameras=[wrist]"])
 
 
-@pytest.mark.parametrize("kind", ["missing", "no_config", "not_meat", "bad_hub_id"])
+@pytest.mark.parametrize("kind", ["missing", "no_config", "not_meat", "bad_hub_id", "truncated"])
 def test_a_bad_policy_path_is_one_clear_line(kind, tmp_path, capsys):
     from lerobot_meat.routing.cli import main
 
@@ -56,6 +56,12 @@ def test_a_bad_policy_path_is_one_clear_line(kind, tmp_path, capsys):
             input_features={"observation.state": PolicyFeature(FeatureType.STATE, (4,))},
             output_features={"action": PolicyFeature(FeatureType.ACTION, (4,))},
         ).save_pretrained(path)
+    elif kind == "truncated":
+        path = tmp_path / "meat"
+        MEATPolicy(tiny_config()).save_pretrained(path)
+        weights = path / "model.safetensors"
+        weights.write_bytes(weights.read_bytes()[:1000])
+        expected = f"{weights} cannot be read as safetensors weights"
     else:
         path, expected = "nobody/no-such-model", "cannot load a policy config"
     with pytest.raises(SystemExit) as raised:

@@ -66,12 +66,13 @@ def load_policy(path: str, device: str = "cpu", policy_type: str | None = "meat"
 
     Raises:
         PolicyPathError: `path` is a missing directory, a directory without a config, an unknown Hub id,
-            or a checkpoint of another policy type than `policy_type`.
+            a checkpoint of another policy type than `policy_type`, or one whose weights file is truncated
+            or does not match its config.
     """
     from lerobot.configs.policies import PreTrainedConfig
     from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
-    import lerobot_meat  # noqa: F401  (registers the "meat" policy type)
+    from lerobot_meat import CheckpointError  # also registers the "meat" policy type
 
     local = Path(path).expanduser()
     if local.is_dir() and not (local / "config.json").is_file():
@@ -88,7 +89,10 @@ def load_policy(path: str, device: str = "cpu", policy_type: str | None = "meat"
             f"{path} is a {config.type!r} checkpoint; expected a {policy_type!r} checkpoint"
         )
     config.device = device
-    policy = get_policy_class(config.type).from_pretrained(path, config=config)
+    try:
+        policy = get_policy_class(config.type).from_pretrained(path, config=config)
+    except CheckpointError as error:
+        raise PolicyPathError(str(error)) from error
     policy.to(device)
     policy.eval()
     preprocessor, postprocessor = make_pre_post_processors(
