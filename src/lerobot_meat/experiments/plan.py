@@ -417,8 +417,13 @@ class Plan:
             if model.flop_match is None:
                 continue
             target = self.models.get(model.flop_match)
-            if target is None or target.type != "meat":
+            if target is None:
                 fail(f"{where}.flop_match", f"must name a meat model, got {model.flop_match!r}")
+            if target.type != "meat":
+                fail(
+                    f"{where}.flop_match",
+                    f"must name a meat model, got {model.flop_match!r} (a {target.type!r} model)",
+                )
             if model.type == "meat":
                 fail(f"{where}.flop_match", "is for dense models; a meat model must not set it")
             if target.start_from is not None:
