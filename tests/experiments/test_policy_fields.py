@@ -40,8 +40,22 @@ def test_the_example_plans_pass(path, capsys):
             lambda plan: plan.update(task_policy_flags={"transfer_cube": {"chunk_sise": 10}}),
             r"plan field 'task_policy_flags.transfer_cube.chunk_sise' .* did you mean 'chunk_size'\?",
         ),
+        (
+            lambda plan: plan["models"]["meat"].update(flags={"load_balancing": "aux_fre"}),
+            r"plan field 'models.meat.flags.load_balancing' is refused by MEATConfig \(model 'meat', task "
+            r"transfer_cube\): `load_balancing` must be one of \['aux_loss', 'aux_free', 'none'\]",
+        ),
+        (
+            lambda plan: plan["policy_flags"].update(n_action_steps=50),  # more than chunk_size 10
+            r"plan field 'policy_flags.n_action_steps' is refused by ACTConfig \(model 'act', task "
+            r"transfer_cube\): .*Got 50 for `n_action_steps` and 10 for `chunk_size`",
+        ),
+        (
+            lambda plan: plan["models"]["meat"].update(flags={"n_experts": "four"}),
+            r"plan field 'models.meat.flags.n_experts' is refused by MEATConfig .*Couldn't parse 'four'",
+        ),
     ],
-    ids=["type", "model-flag", "plan-flag", "task-flag"],
+    ids=["type", "model-flag", "plan-flag", "task-flag", "model-value", "plan-value", "bad-int"],
 )
 def test_a_misspelt_type_or_flag_is_refused_naming_the_field(plan_dict, tmp_path, capsys, edit, message):
     edit(plan_dict)
