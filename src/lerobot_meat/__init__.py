@@ -14,7 +14,7 @@ from typing import Any
 
 from lerobot_meat.configuration_meat import MEATConfig
 from lerobot_meat.model_card import parameter_counts
-from lerobot_meat.modeling_meat import MEATPolicy
+from lerobot_meat.modeling_meat import CheckpointError, MEATPolicy
 from lerobot_meat.moe import FeedForward, RoutingDecision, SparseMoE
 from lerobot_meat.processor_meat import make_meat_pre_post_processors
 
@@ -39,6 +39,7 @@ def __dir__() -> list[str]:
 
 __all__ = [
     "AlohaFastEnv",
+    "CheckpointError",
     "FeedForward",
     "MEATConfig",
     "MEATPolicy",

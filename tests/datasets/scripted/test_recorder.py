@@ -57,7 +57,20 @@ def test_existing_root_is_refused_unless_overwrite(tmp_path):
         RecordingConfig("transfer_cube", root)
     with pytest.raises(SystemExit):
         cli.parse_args(["--task", "transfer_cube", "--dataset.root", str(root)])
-    RecordingConfig("transfer_cube", root, overwrite=True)  # allowed
+    RecordingConfig("transfer_cube", root, overwrite=True)  # allowed: an empty folder holds nothing to lose
+
+
+def test_overwrite_refuses_a_root_that_is_not_a_dataset(tmp_path, capsys):
+    root = tmp_path / "home"
+    root.mkdir()
+    (root / "photos").mkdir()
+    refused = r"home is not a LeRobotDataset \(no meta/info.json; found photos/\)"
+    with pytest.raises(FileExistsError, match=refused):
+        RecordingConfig("transfer_cube", root, overwrite=True)
+    with pytest.raises(SystemExit) as exit_info:
+        cli.parse_args(["--task", "transfer_cube", f"--dataset.root={root}", "--overwrite"])
+    assert exit_info.value.code == 2 and "is not a LeRobotDataset" in capsys.readouterr().err
+    assert (root / "photos").is_dir()
 
 
 def test_an_interrupted_recording_leaves_no_dataset(tmp_path, monkeypatch):
@@ -80,3 +93,20 @@ def test_an_interrupted_recording_leaves_no_dataset(tmp_path, monkeypatch):
     assert not root.exists() and not root.with_name("tc.partial").exists()
     with pytest.raises(Exception):  # noqa: B017 - nothing there to load
         LeRobotDataset("local/tc", root=root)
+
+
+def test_ctrl_c_on_the_command_exits_130_with_one_line_after_cleanup(tmp_path, monkeypatch, capsys):
+    root = tmp_path / "tc"
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(recorder, "run_scripted_episode", interrupted)
+    argv = ["--task=transfer_cube", f"--dataset.root={root}", "--cameras=none", "--environment-state"]
+    assert cli.main(argv) == 130
+    expected = (
+        f"lerobot-meat-scripted: interrupted; nothing was written to {root} (an existing dataset is kept)"
+    )
+    err = capsys.readouterr().err
+    assert err.splitlines()[-1] == expected and "Traceback" not in err  # after the progress bar
+    assert not root.exists() and not root.with_name("tc.partial").exists()
