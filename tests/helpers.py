@@ -140,3 +140,24 @@ def deploy_command(robot_flags: list[str], checkpoint: Path, dataset_flags: list
     else:
         command = [str(bin_dir / "lerobot-record")]
     return [*command, *robot_flags, f"--policy.path={checkpoint}", *dataset_flags]
+
+
+class GraphRecorder:
+    """A torch.compile backend that runs each captured FX graph as is (like backend="eager") and keeps it."""
+
+    def __init__(self):
+        self.graphs: list = []
+
+    def __call__(self, graph_module, example_inputs):
+        self.graphs.append(graph_module)
+        return graph_module.forward
+
+    def host_reads(self) -> list[str]:
+        """Nodes of any graph that copy a device value to the host (`.item()`, `.tolist()`, scalar reads)."""
+        reads = []
+        for graph_module in self.graphs:
+            for node in graph_module.graph.nodes:
+                name = str(node.target)
+                if name in ("item", "tolist") or "_local_scalar_dense" in name:
+                    reads.append(name)
+        return reads

@@ -4,7 +4,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from lerobot_meat.moe import FeedForward, RoutingDecision, SparseMoE
+from helpers import GraphRecorder
+from lerobot_meat.moe import DISPATCHES, FeedForward, RoutingDecision, SparseMoE
 
 D, FF, N = 8, 16, 4
 
@@ -68,9 +69,94 @@ def test_routing_decision_describes_the_forward_pass():
     assert int(decision.tokens_per_expert.sum()) == 8 * 2
 
 
-def test_expert_without_tokens_still_gets_a_zero_gradient():
+def run_layer(moe: SparseMoE, x: torch.Tensor, upstream: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Everything a training step takes from the layer: output, gradients, balancing loss and load."""
+    x = x.detach().clone().requires_grad_(True)
+    moe.zero_grad(set_to_none=True)
+    out = moe(x)
+    aux = moe.last_routing.load_balancing_loss()
+    ((out * upstream).sum() + aux).backward()
+    results = {
+        "out": out.detach(),
+        "x.grad": x.grad,
+        "aux": aux.detach(),
+        "load": moe.load_since_update.clone(),
+    }
+    results.update({f"{name}.grad": p.grad for name, p in moe.named_parameters()})
+    return results
+
+
+@pytest.mark.parametrize("top_k,shared", [(2, True), (1, False), (3, True)])
+def test_every_dispatch_gives_the_same_outputs_gradients_and_statistics(top_k, shared):
+    moe = make_moe(top_k, shared)
+    moe.expert_bias.copy_(torch.tensor([0.0, 0.4, -0.3, 0.0]))
+    moe.train()
+    moe.trailing_pad_mask = torch.tensor([[False, True], [False, False], [True, True]])  # (B=3, P=2)
+    x, upstream = torch.randn(7, 3, D), torch.randn(7, 3, D)
+    moe.dispatch = "sorted"
+    reference = run_layer(moe, x, upstream)
+    assert torch.count_nonzero(reference["load"]) > 0
+    for dispatch in DISPATCHES:
+        moe.dispatch = dispatch
+        got = run_layer(moe, x, upstream)
+        assert got.keys() == reference.keys()
+        for key, expected in reference.items():
+            assert got[key] is not None, (dispatch, key)
+            torch.testing.assert_close(got[key], expected, atol=1e-5, rtol=1e-5, msg=f"{dispatch}: {key}")
+
+
+def test_auto_dispatch_sorts_in_eager_cpu_only():
+    moe = make_moe()
+    assert moe.resolved_dispatch(torch.zeros(3, D)) == "sorted"
+    assert moe.resolved_dispatch(torch.zeros(3, D, device="meta")) == "dense"
+    moe.dispatch = "padded"
+    assert moe.resolved_dispatch(torch.zeros(3, D)) == "padded"
+    moe.dispatch = "unknown"
+    with pytest.raises(ValueError, match="dispatch"):
+        moe(torch.zeros(2, 1, D))
+
+
+@pytest.mark.parametrize("dispatch", ["dense", "padded"])
+def test_static_dispatches_need_no_host_read(dispatch):
+    """Meta tensors have shapes but no data: any read of the counts by the host raises on them."""
+    moe = make_moe().to("meta")
+    moe.train()
+    moe.dispatch = dispatch
+    out = moe(torch.empty(5, 2, D, device="meta"))
+    assert out.shape == (5, 2, D)
+    moe.dispatch = "sorted"
+    with pytest.raises(Exception):  # noqa: B017 - the sorted dispatch reads the split sizes
+        moe(torch.empty(5, 2, D, device="meta"))
+
+
+# Not "grouped": torch's shape function for the traced grouped matmul accepts bfloat16 only (torch 2.10).
+@pytest.mark.parametrize("dispatch", ["dense", "padded", "sorted"])
+def test_static_dispatches_compile_to_one_graph_without_host_reads_or_recompiles(dispatch):
+    """torch 2.10 traces the sorted dispatch into one graph too, with `.item()` nodes (unbacked split sizes):
+    the host still reads the counts, so the graphs themselves are searched for host reads."""
+    torch._dynamo.reset()
+    moe = make_moe()
+    moe.train()
+    moe.dispatch = dispatch
+    recorder = GraphRecorder()
+    compiled = torch.compile(moe, fullgraph=True, backend=recorder)
+    inputs = [torch.randn(5, 2, D, generator=torch.Generator().manual_seed(seed)) for seed in range(3)]
+    torch.testing.assert_close(compiled(inputs[0]), moe(inputs[0]))
+    with torch.compiler.set_stance("fail_on_recompile"):
+        for x in inputs[1:]:  # other routings, same shapes
+            torch.testing.assert_close(compiled(x), moe(x))
+    assert len(recorder.graphs) == 1
+    if dispatch == "sorted":
+        assert recorder.host_reads()
+    else:
+        assert recorder.host_reads() == []
+
+
+@pytest.mark.parametrize("dispatch", DISPATCHES)
+def test_expert_without_tokens_still_gets_a_zero_gradient(dispatch):
     """DDP without find_unused_parameters needs a gradient for every parameter at every step."""
     moe = make_moe()
+    moe.dispatch = dispatch
     moe.expert_bias.copy_(torch.tensor([0.0, 0.0, 0.0, -1e4]))  # expert 3 can never be chosen
     moe(torch.randn(6, 2, D)).sum().backward()
     assert int(moe.last_routing.tokens_per_expert[3]) == 0
@@ -185,3 +271,20 @@ def test_bias_never_changes_in_eval_mode():
     moe(torch.randn(4, 2, D))
     moe.update_expert_bias(rate=0.1)
     assert torch.count_nonzero(moe.expert_bias) == 0
+
+
+def test_routing_stays_fp32_when_the_layer_is_cast_to_bfloat16():
+    moe = make_moe().to(torch.bfloat16)
+    assert moe.experts[0].linear1.weight.dtype == torch.bfloat16
+    assert moe.router.weight.dtype == moe.expert_bias.dtype == moe.load_since_update.dtype == torch.float32
+    moe.train()
+    out = moe(torch.randn(4, 2, D, dtype=torch.bfloat16))
+    assert out.dtype == torch.bfloat16
+    assert moe.last_routing.router_probs.dtype == torch.float32
+    moe.update_expert_bias(1e-3)
+    # A step this small next to a bias of order 1 is lost in bfloat16 (spacing 2^-7 there).
+    moe.expert_bias.add_(1.0)
+    moe(torch.randn(4, 2, D, dtype=torch.bfloat16))
+    before = moe.expert_bias.clone()
+    moe.update_expert_bias(1e-3)
+    assert torch.count_nonzero(moe.expert_bias - before) > 0

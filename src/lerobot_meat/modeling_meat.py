@@ -16,7 +16,7 @@ from torch import Tensor, nn
 
 from lerobot_meat.configuration_meat import MEATConfig
 from lerobot_meat.moe import FeedForward, SparseMoE
-from lerobot_meat.routing_health import CollapseMonitor, routing_health
+from lerobot_meat.routing_health import HEALTH_KEYS, CollapseMonitor, routing_health_tensors
 
 # Stacks whose tokens end with the action chunk, so `action_is_pad` marks their trailing tokens.
 _STACKS_ENDING_WITH_ACTIONS = ("vae_encoder", "decoder")
@@ -99,6 +99,8 @@ class MEATPolicy(ACTPolicy):
                 replace_layer_norms_with_rms_norms(stack)
         install_moe_layers(self.model, config)
         self.collapse_monitor = CollapseMonitor(threshold=1.1, patience=config.collapse_warning_steps)
+        # (layer names, (L,) effective experts) of a compiled training forward, for `update` to check.
+        self._pending_effective_experts: tuple[list[str], Tensor] | None = None
 
     def moe_modules(self) -> list[SparseMoE]:
         """Every `SparseMoE` of the model: VAE encoder, encoder, then decoder layers, in layer order."""
@@ -116,11 +118,11 @@ class MEATPolicy(ACTPolicy):
             moe.last_routing = None  # the VAE encoder does not run outside training
             if moe.stack in _STACKS_ENDING_WITH_ACTIONS:
                 moe.trailing_pad_mask = action_is_pad
-        try:
-            loss, loss_dict = super().forward(batch)
-        finally:
-            for moe in moes:
-                moe.trailing_pad_mask = None
+        # No try/finally: torch.compile cannot resume after ACT's own graph breaks inside a try block and
+        # would run this whole method eager. A forward that raises leaves the masks set until the next one.
+        loss, loss_dict = super().forward(batch)
+        for moe in moes:
+            moe.trailing_pad_mask = None
 
         decisions = [moe.last_routing for moe in moes if moe.last_routing is not None]
         if not decisions:  # e.g. only the VAE encoder is MoE and it did not run (eval mode)
@@ -128,16 +130,37 @@ class MEATPolicy(ACTPolicy):
         aux_loss = torch.stack([decision.load_balancing_loss() for decision in decisions]).mean()
         if self.config.load_balancing == "aux_loss":
             loss = loss + self.config.router_aux_loss_coef * aux_loss
-        loss_dict["router_aux_loss"] = aux_loss.item()
-        health, effective_experts = routing_health(decisions)
-        loss_dict.update(health)
-        if self.training and _is_main_process():
-            names = [f"{decision.stack}.{decision.layer_index}" for decision in decisions]
-            self.collapse_monitor.update(dict(zip(names, effective_experts, strict=True)))
+        figures, effective_experts = routing_health_tensors(decisions)
+        names = [f"{decision.stack}.{decision.layer_index}" for decision in decisions]
+        if torch.compiler.is_compiling():
+            # A traced forward keeps the figures as 0-d tensors (reading them would break the graph) and
+            # leaves the collapse monitor's host-side step to `update`.
+            loss_dict["router_aux_loss"] = aux_loss.detach()
+            loss_dict.update(zip(HEALTH_KEYS, figures.unbind(), strict=True))
+            if self.training:
+                self._pending_effective_experts = (names, effective_experts.detach())
+            return loss, loss_dict
+        # Eager: one host read for every logged figure.
+        values = torch.cat([aux_loss.detach()[None], figures, effective_experts]).tolist()
+        loss_dict["router_aux_loss"] = values[0]
+        loss_dict.update(zip(HEALTH_KEYS, values[1:4], strict=True))
+        if self.training:
+            self._update_collapse_monitor(names, values[4:])
         return loss, loss_dict
 
+    def _update_collapse_monitor(self, names: list[str], effective_experts: list[float]) -> None:
+        if _is_main_process():
+            self.collapse_monitor.update(dict(zip(names, effective_experts, strict=True)))
+
     def update(self) -> None:
-        """Aux-free balancing: move each MoE layer's expert bias toward balance after an optimizer step."""
+        """After an optimizer step: the collapse check of a compiled forward, and the aux-free bias update.
+
+        Aux-free balancing moves each MoE layer's expert bias toward balance.
+        """
+        pending, self._pending_effective_experts = self._pending_effective_experts, None
+        if pending is not None:
+            names, effective_experts = pending
+            self._update_collapse_monitor(names, effective_experts.tolist())
         if self.config.load_balancing != "aux_free":
             return
         for moe in self.moe_modules():

@@ -8,10 +8,12 @@ call (its cost per step is measured in docs/routing.md). Part of the policy core
 """
 
 import logging
+import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 import torch
+from torch import Tensor
 
 from lerobot_meat.moe import RoutingDecision
 
@@ -100,15 +102,44 @@ class CollapseMonitor:
         return names
 
 
-def routing_health(decisions: list[RoutingDecision]) -> tuple[dict[str, float], np.ndarray]:
-    """Cheap per-step routing figures over MoE layers for the training log, and (L,) effective experts."""
-    counts = torch.stack([decision.tokens_per_expert for decision in decisions]).cpu().numpy()  # (L, N)
-    effective = effective_experts_from_counts(counts)
+HEALTH_KEYS = ("routing_entropy_mean", "routing_entropy_min", "routing_effective_experts_min")
+
+
+def routing_health_tensors(decisions: list[RoutingDecision]) -> tuple[Tensor, Tensor]:
+    """The figures of `routing_health` as tensors on the decisions' device, with no host read.
+
+    Torch ops only, so a compiled training forward can compute them inside its graph and the host reads
+    them later, once.
+
+    Returns:
+        (3,) float32 figures in `HEALTH_KEYS` order, and (L,) effective experts (NaN for a layer with no
+        token).
+    """
+    counts = torch.stack([decision.tokens_per_expert for decision in decisions]).float()  # (L, N)
     n_experts = counts.shape[1]
-    entropy = np.log(effective) / np.log(n_experts) if n_experts > 1 else np.ones_like(effective)
-    figures = {
-        "routing_entropy_mean": float(np.nanmean(entropy)),
-        "routing_entropy_min": float(np.nanmin(entropy)),
-        "routing_effective_experts_min": float(np.nanmin(effective)),
-    }
+    total = counts.sum(-1, keepdim=True)
+    share = counts / total.clamp(min=1)
+    entropy = -torch.where(share > 0, share * share.clamp(min=1e-30).log(), torch.zeros_like(share)).sum(-1)
+    effective = torch.where(total[:, 0] > 0, entropy.exp(), torch.full_like(entropy, float("nan")))
+    normalized = entropy / math.log(n_experts) if n_experts > 1 else torch.ones_like(entropy)
+    normalized = torch.where(effective.isnan(), effective, normalized)
+    figures = torch.stack([normalized.nanmean(), _nanmin(normalized), _nanmin(effective)])
     return figures, effective
+
+
+def _nanmin(values: Tensor) -> Tensor:
+    """Minimum over the non-NaN entries of a 1-d tensor (NaN when there is none), as np.nanmin."""
+    smallest = torch.where(values.isnan(), torch.full_like(values, float("inf")), values).min()
+    return torch.where(
+        smallest.isinf() & values.isnan().all(), torch.full_like(smallest, float("nan")), smallest
+    )
+
+
+def routing_health(decisions: list[RoutingDecision]) -> tuple[dict[str, float], np.ndarray]:
+    """Cheap per-step routing figures over MoE layers for the training log, and (L,) effective experts.
+
+    One host read for all of it (`routing_health_tensors`, then a single transfer).
+    """
+    figures, effective = routing_health_tensors(decisions)
+    values = torch.cat([figures, effective]).cpu().numpy().astype(np.float64)
+    return dict(zip(HEALTH_KEYS, map(float, values[:3]), strict=True)), values[3:]
