@@ -4,8 +4,8 @@ Inference is a no-grad forward in eval mode; training is forward + backward in t
 dispatch computes the same thing). Prints the median of `--reps` timed calls after one warm-up call, per
 dispatch and token count; each dispatch is also checked against "sorted" on the same input.
 
-    python benchmarks/moe_dispatch.py                       # d=512, ff=3200, 4 experts top-2, T=100,302,3200
-    python benchmarks/moe_dispatch.py --tokens 100 --reps 3
+    python benchmarks/moe_dispatch.py            # d=512, ff=3200, 4 experts top-2, T=100,302,3200
+    python benchmarks/moe_dispatch.py --tokens 100 --reps 5
 """
 
 import argparse
@@ -45,6 +45,9 @@ def main() -> None:
     parser.add_argument("--tokens", type=int, nargs="+", default=[100, 302, 3200])
     parser.add_argument("--reps", type=int, default=3)
     parser.add_argument("--dispatches", nargs="+", default=list(DISPATCHES))
+    parser.add_argument(
+        "--train-max-tokens", type=int, default=302, help="time training only up to this many tokens"
+    )
     args = parser.parse_args()
 
     moe = build(args.dim, args.ff, args.experts, args.top_k)
@@ -64,11 +67,14 @@ def main() -> None:
             with torch.no_grad():
                 diff = (moe(x) - reference).abs().max().item()
                 infer = timed(lambda x=x: moe(x), args.reps)
-            moe.train()
-            x_grad = x.clone().requires_grad_(True)
-            train = timed(lambda x_grad=x_grad: moe(x_grad).sum().backward(), args.reps)
-            moe.zero_grad(set_to_none=True)
-            print(f"{n_tokens:>6} {dispatch:>9} {infer * 1e3:>10.1f} {train * 1e3:>10.1f} {diff:>11.1e}")
+            train = "-"
+            if n_tokens <= args.train_max_tokens:
+                moe.train()
+                x_grad = x.clone().requires_grad_(True)
+                seconds = timed(lambda x_grad=x_grad: moe(x_grad).sum().backward(), args.reps)
+                moe.zero_grad(set_to_none=True)
+                train = f"{seconds * 1e3:.1f}"
+            print(f"{n_tokens:>6} {dispatch:>9} {infer * 1e3:>10.1f} {train:>10} {diff:>11.1e}", flush=True)
 
 
 if __name__ == "__main__":

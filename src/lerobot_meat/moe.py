@@ -224,7 +224,8 @@ class SparseMoE(nn.Module):
             contextlib.nullcontext() if device_type == "meta" else torch.autocast(device_type, enabled=False)
         )
         with no_autocast:
-            logits = nn.functional.linear(tokens.float(), self.router.weight.float())
+            # Through the module (not F.linear on its weight), so that per-module FLOP counts see the router.
+            logits = self.router(tokens.float())  # `_apply` keeps its weight fp32
         router_probs = logits.softmax(dim=-1)  # (T, N) fp32
         _, expert_indices = torch.topk(router_probs + self.expert_bias, self.top_k, dim=-1)  # (T, K)
         gate_weights = router_probs.gather(-1, expert_indices)
