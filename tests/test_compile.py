@@ -52,17 +52,33 @@ class ActionChunk(torch.nn.Module):
         return self.policy.predict_action_chunk({"observation.state": state, "observation.images.top": image})
 
 
+def exported_host_reads(exported: torch.export.ExportedProgram) -> list[str]:
+    """Host-read nodes anywhere in the program, nested graphs (e.g. the no_grad region) included."""
+    return [
+        str(node.target)
+        for module in exported.graph_module.modules()
+        if isinstance(module, torch.fx.GraphModule)
+        for node in module.graph.nodes
+        if "aten.item" in str(node.target) or "_local_scalar_dense" in str(node.target)
+    ]
+
+
 def test_inference_exports_and_matches_eager():
-    policy = meat()
-    policy.eval()
-    obs = observation()
-    args = (obs["observation.state"], obs["observation.images.top"])
-    exported = torch.export.export(ActionChunk(policy), args)
-    other = observation(seed=5)
-    other_args = (other["observation.state"], other["observation.images.top"])
-    torch.testing.assert_close(exported.module()(*other_args), policy.predict_action_chunk(other))
-    targets = {str(node.target) for node in exported.graph.nodes}
-    assert not any("_local_scalar_dense" in target or target == "item" for target in targets)
+    obs, other = observation(), observation(seed=5)
+    for dispatch in ("auto", "sorted"):
+        policy = meat()
+        policy.eval()
+        for moe in policy.moe_modules():
+            moe.dispatch = dispatch
+        exported = torch.export.export(
+            ActionChunk(policy), (obs["observation.state"], obs["observation.images.top"])
+        )
+        actions = exported.module()(other["observation.state"], other["observation.images.top"])
+        torch.testing.assert_close(actions, policy.predict_action_chunk(other))
+        if dispatch == "auto":
+            assert exported_host_reads(exported) == []
+        else:  # the sorted dispatch exports too, with its split sizes read on the host: the search finds them
+            assert exported_host_reads(exported)
 
 
 def act_like(config) -> ACTPolicy:
