@@ -1,11 +1,12 @@
 # Two commands on a fresh machine: `make test` and `make demo`. Each builds .venv/ by itself.
-# `make test-lerobot-latest` runs the suite beside LeRobot 0.6 as well (CI runs both).
+# `make package-check` installs the built wheel beside LeRobot 0.4.4; `make test-lerobot-latest` runs the suite
+# and the package check beside LeRobot 0.7 (CI runs all three).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
 
-.PHONY: test test-fast test-lerobot-latest lint demo
+.PHONY: test test-fast test-lerobot-latest package-check lint demo
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -25,7 +26,11 @@ test: lint
 test-fast: $(VENV)/.installed
 	HF_HUB_OFFLINE=1 $(BIN)/python -m pytest -q -m "not slow"
 
-# The whole suite again beside the newest LeRobot (0.6) on Python 3.13: a Debian 13 root filesystem built
+# The sdist and wheel built and checked, the wheel installed into a fresh venv beside LeRobot 0.4.4 and used.
+package-check: $(VENV)/.installed
+	bash .ci/package_check.sh $(BIN)/python
+
+# The whole suite again beside the newest LeRobot (0.7) on Python 3.13: a Debian 13 root filesystem built
 # and cached by .ci/lerobot_latest.sh (needs root; see docs/compatibility.md).
 test-lerobot-latest:
 	bash .ci/lerobot_latest.sh "$(CURDIR)"

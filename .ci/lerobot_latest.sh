@@ -12,10 +12,11 @@
 #   DEBIAN_MIRROR         debootstrap's mirror (default: the first Debian archive in this machine's apt sources,
 #                         else debootstrap's own default)
 #   PYTEST_ARGS           extra pytest arguments (default none: the whole suite)
+#   PACKAGE_CHECK=0       skip .ci/package_check.sh after the suite (default: run it)
 #
 # Re-running is safe: stale mounts under the root are unmounted first; a root without the completion
 # marker (an interrupted build) is removed and rebuilt from scratch; a complete one is reused and only
-# the test step runs. Exits with pytest's status.
+# the test step runs. Exits with pytest's status, then the package check's.
 set -euo pipefail
 { # one compound command: bash parses all of it first, so editing this file mid-run cannot break the run
 
@@ -275,5 +276,12 @@ in_chroot sh -c "cd $WORK && HF_HUB_OFFLINE=1 MUJOCO_GL=egl exec $VENV/bin/pytho
 rc=$?
 set -e
 log "pytest exited $rc after $((SECONDS - t))s (tests of $(git -C "$REPO" rev-parse --short HEAD 2>/dev/null || echo '?'))"
-exit "$rc"
+[[ $rc -eq 0 ]] || exit "$rc"
+if [[ ${PACKAGE_CHECK:-1} == 1 ]]; then
+    t=$SECONDS
+    log "the wheel beside this LeRobot: .ci/package_check.sh"
+    in_chroot sh -c "cd $WORK && git config --global --add safe.directory $WORK && MUJOCO_GL=egl exec bash .ci/package_check.sh $VENV/bin/python $WORK"
+    log "package check passed after $((SECONDS - t))s"
+fi
+exit 0
 }

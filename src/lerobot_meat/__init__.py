@@ -1,20 +1,21 @@
 """MEAT: the Mixture-of-Experts Action Chunking Transformer as a LeRobot policy plugin.
 
 The policy core (`configuration_meat`, `modeling_meat`, `processor_meat`, `moe`, `routing_health`,
-`model_card`, `compat`) needs only torch and LeRobot and imports nothing else of this package. The lab around
-it lives in subpackages: `envs` (env configs and simulators), `datasets` (scripted demonstrations),
-`evaluation` (stage-wise success), `routing` (routing statistics), `experiments` (plans and runs), `bench`
-(speed and cost). The light lab names below (task registry, observation spec, env config) are imported on
-first use; simulators are imported from their own modules (`lerobot_meat.envs.aloha_fast`), so
+`model_card`, `checkpoints`, `compat`) needs only torch and LeRobot and imports nothing else of this package.
+The lab around it lives in subpackages: `envs` (env configs and simulators), `datasets` (scripted
+demonstrations), `evaluation` (stage-wise success), `routing` (routing statistics), `experiments` (plans and
+runs), `bench` (speed and cost). The light lab names below (task registry, observation spec, env config) are
+imported on first use; simulators are imported from their own modules (`lerobot_meat.envs.aloha_fast`), so
 `from lerobot_meat import *` loads none.
 """
 
 from importlib import import_module
 from typing import Any
 
+from lerobot_meat.checkpoints import CheckpointError
 from lerobot_meat.configuration_meat import MEATConfig
 from lerobot_meat.model_card import parameter_counts
-from lerobot_meat.modeling_meat import CheckpointError, MEATPolicy
+from lerobot_meat.modeling_meat import MEATPolicy
 from lerobot_meat.moe import FeedForward, RoutingDecision, SparseMoE
 from lerobot_meat.processor_meat import make_meat_pre_post_processors
 

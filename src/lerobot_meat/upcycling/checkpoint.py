@@ -5,7 +5,7 @@ from pathlib import Path
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.policies.act.modeling_act import ACTPolicy
 
-from lerobot_meat.modeling_meat import CheckedWeights, CheckpointError
+from lerobot_meat.checkpoints import CheckedWeights, CheckpointError
 from lerobot_meat.outputs import CHECKPOINT, check_destination, writing_directory
 from lerobot_meat.upcycling.upcycle import UpcyclingError, upcycle
 
