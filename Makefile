@@ -5,6 +5,9 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
+# pytest-xdist workers; whole test files go to one worker, so a module's fixtures are built once.
+PYTEST_WORKERS ?= 2
+PYTEST := HF_HUB_OFFLINE=1 $(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile
 
 .PHONY: test test-fast test-lerobot-latest package-check lint demo
 
@@ -20,11 +23,11 @@ lint: $(VENV)/.installed
 
 # Everything, the LeRobot CLI subprocess tests included (offline: no Hub, no ImageNet weights).
 test: lint
-	HF_HUB_OFFLINE=1 $(BIN)/python -m pytest -q
+	$(PYTEST)
 
 # Without the slow subprocess / simulation tests.
 test-fast: $(VENV)/.installed
-	HF_HUB_OFFLINE=1 $(BIN)/python -m pytest -q -m "not slow"
+	$(PYTEST) -m "not slow"
 
 # The sdist and wheel built and checked, the wheel installed into a fresh venv beside LeRobot 0.4.4 and used.
 package-check: $(VENV)/.installed

@@ -12,6 +12,7 @@
 #   DEBIAN_MIRROR         debootstrap's mirror (default: the first Debian archive in this machine's apt sources,
 #                         else debootstrap's own default)
 #   PYTEST_ARGS           extra pytest arguments (default none: the whole suite)
+#   PYTEST_WORKERS        pytest-xdist workers (default 2, as `make test`)
 #   PACKAGE_CHECK=0       skip .ci/package_check.sh after the suite (default: run it)
 #
 # Re-running is safe: stale mounts under the root are unmounted first; a root without the completion
@@ -269,10 +270,10 @@ if grep -i 'policy.meat' <<<"$check" | sed 's/^/    /'; then
     die "the plugin's declared dependencies are not met beside the LeRobot under test"
 fi
 echo "    (nothing missing)"
-log "HF_HUB_OFFLINE=1 MUJOCO_GL=egl python -m pytest -q ${PYTEST_ARGS:-}"
+PYTEST="python -m pytest -q -n ${PYTEST_WORKERS:-2} --dist loadfile ${PYTEST_ARGS:-}"
+log "HF_HUB_OFFLINE=1 MUJOCO_GL=egl $PYTEST"
 set +e
-# shellcheck disable=SC2086  # PYTEST_ARGS is split on purpose
-in_chroot sh -c "cd $WORK && HF_HUB_OFFLINE=1 MUJOCO_GL=egl exec $VENV/bin/python -m pytest -q ${PYTEST_ARGS:-}"
+in_chroot sh -c "cd $WORK && HF_HUB_OFFLINE=1 MUJOCO_GL=egl exec $VENV/bin/$PYTEST"
 rc=$?
 set -e
 log "pytest exited $rc after $((SECONDS - t))s (tests of $(git -C "$REPO" rev-parse --short HEAD 2>/dev/null || echo '?'))"

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -156,7 +157,8 @@ def test_torchrun_ddp_trains_with_an_expert_that_gets_no_token(dataset, tmp_path
         ],
         cwd=tmp_path,
     )
-    assert "Effective batch size: 2 x 2 = 4" in log
+    # 0.4: "Effective batch size: 2 x 2 = 4"; 0.7: "... 2 x 2 dp workers x 1 grad accum = 4 (topology ...)"
+    assert re.search(r"Effective batch size: 2 x 2\b.*= 4\b", log), log[-3000:]
     weights = load_file(out / "checkpoints" / "000003" / "pretrained_model" / "model.safetensors")
     started = policy.state_dict()
     unused = [name for name in weights if ".experts.3." in name]

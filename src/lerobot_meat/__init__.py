@@ -9,6 +9,7 @@ imported on first use; simulators are imported from their own modules (`lerobot_
 `from lerobot_meat import *` loads none.
 """
 
+import sys
 from importlib import import_module
 from typing import Any
 
@@ -18,6 +19,13 @@ from lerobot_meat.model_card import parameter_counts
 from lerobot_meat.modeling_meat import MEATPolicy
 from lerobot_meat.moe import FeedForward, RoutingDecision, SparseMoE
 from lerobot_meat.processor_meat import make_meat_pre_post_processors
+
+# LeRobot 0.7 makes envs in worker processes from a gym id alone, importing the id's namespace (this package)
+# to register it (compat, item 14). Without gymnasium loaded no env is about to be made: nothing registers.
+if "gymnasium" in sys.modules:
+    from lerobot_meat.envs.configs import register_gym_envs
+
+    register_gym_envs()
 
 # Lab names re-exported lazily: name -> the module that defines it.
 _LAZY_NAMES = {

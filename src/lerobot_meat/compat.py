@@ -50,6 +50,9 @@ Items 1-8 arrived with LeRobot 0.5 / 0.6 and hold on 0.7; items 9-12 are new in 
 13. LeRobot 0.7's `lerobot-rollout --inference.type=remote` holds the robot between actions and refuses a
    robot that declares no hold: the Lite 6 follower declares `supports_position_hold` (all its actions are
    position targets).
+14. LeRobot 0.7's env workers get only the gym id and import its namespace (`lerobot_meat`) to register it,
+   where 0.4's workers rebuilt the config and read its `gym_id` (item 3): importing `lerobot_meat` registers
+   the lab's gym ids when gymnasium is already loaded (so the plugin's import still loads no gymnasium).
 """
 
 import sys

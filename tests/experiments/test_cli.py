@@ -93,13 +93,14 @@ def test_tiny_plan_end_to_end_with_the_real_clis(tmp_path, plan_dict, capsys):
     models = {
         "act": {"type": "act"},
         "meat": {"type": "meat"},
-        "broken": {"type": "act", "flags": {"no_such_field": 1}},  # lerobot-train rejects it
+        # A value the config accepts (validate passes it) and torch's optimizer refuses: lerobot-train fails.
+        "broken": {"type": "act", "flags": {"optimizer_lr": -1.0}},
     }
     plan_dict["models"] = models
     plan_path = tmp_path / "plan.json"
     plan_path.write_text(json.dumps(plan_dict))
     out = tmp_path / "out"
-    assert main(["run", str(plan_path), "--output-dir", str(out), "--no-progress"]) == 0
+    assert main(["run", str(plan_path), "--output-dir", str(out), "--no-progress"]) == 1  # a run failed
 
     runs = out / "runs" / "transfer_cube"
     statuses = {m: json.loads((runs / m / "seed_0" / "status.json").read_text()) for m in models}
@@ -119,7 +120,7 @@ def test_tiny_plan_end_to_end_with_the_real_clis(tmp_path, plan_dict, capsys):
     logs = {m: (runs / m / "seed_0" / "train.stdout.log").stat().st_mtime_ns for m in ("act", "meat")}
     capsys.readouterr()
     argv = ["run", str(plan_path), "--output-dir", str(out), "--no-progress", "--skip-failed"]
-    assert main(argv) == 0
+    assert main(argv) == 1  # the failed run is still failed
     assert "3 runs: 2 done (3 skipped" in capsys.readouterr().out
     for model in ("act", "meat"):
         assert json.loads((runs / model / "seed_0" / "status.json").read_text()) == statuses[model]
@@ -141,7 +142,7 @@ def test_models_started_from_an_act_run_continue_it_or_upcycle_it_with_the_real_
     plan_path = tmp_path / "plan.json"
     plan_path.write_text(json.dumps(plan_dict))
     out = tmp_path / "out"
-    assert main(["run", str(plan_path), "--output-dir", str(out), "--no-progress"]) == 0
+    assert main(["run", str(plan_path), "--output-dir", str(out), "--no-progress"]) == 1  # a run failed
 
     runs = out / "runs" / "transfer_cube"
     for model in plan_dict["models"]:
