@@ -142,7 +142,7 @@ def test_models_started_from_an_act_run_continue_it_or_upcycle_it_with_the_real_
     plan_path = tmp_path / "plan.json"
     plan_path.write_text(json.dumps(plan_dict))
     out = tmp_path / "out"
-    assert main(["run", str(plan_path), "--output-dir", str(out), "--no-progress"]) == 1  # a run failed
+    assert main(["run", str(plan_path), "--output-dir", str(out), "--no-progress"]) == 0
 
     runs = out / "runs" / "transfer_cube"
     for model in plan_dict["models"]:
