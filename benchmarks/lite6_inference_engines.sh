@@ -10,7 +10,7 @@ set -euo pipefail
 CHECKPOINT=$(realpath "$1")
 SECONDS_PER_RUN=${2:-10}
 WORK=$(mktemp -d)
-trap 'kill "${SERVER:-0}" 2>/dev/null || true; rm -rf "$WORK"' EXIT
+trap '[[ -z ${SERVER:-} ]] || kill "$SERVER" 2>/dev/null || true; rm -rf "$WORK"' EXIT
 export HF_HUB_OFFLINE=1 MUJOCO_GL=${MUJOCO_GL:-egl} HF_HOME=$WORK/hf_home
 KEYS='[joint1.pos, joint2.pos, joint3.pos, joint4.pos, joint5.pos, joint6.pos, gripper.pos]'
 SEMANTICS=lite6_follower_joint_positions
@@ -27,13 +27,14 @@ rollout() {  # rollout NAME FLAGS...: one episode, its log in $WORK/NAME.log
         "--robot.cameras=$CAMERAS" "$@" --dataset.repo_id="local/rollout_$name" --dataset.root="$WORK/$name" \
         --dataset.fps=20 --dataset.num_episodes=1 --dataset.episode_time_s="$SECONDS_PER_RUN" \
         --dataset.reset_time_s=0.5 "--dataset.single_task=move the arm" --dataset.push_to_hub=false \
-        --play_sounds=false >"$WORK/$name.log" 2>&1 || { tail -20 "$WORK/$name.log"; exit 1; }
+        --play_sounds=false >"$WORK/$name.log" 2>&1 || echo "failed" >"$WORK/$name.failed"
 }
-row() {  # row NAME ENGINE: the cadence summary of $WORK/NAME.log as a table row
-    local over
+row() {  # row NAME ENGINE: the cadence summary of $WORK/NAME.log as a table row (and the error of a failed run)
+    local over error=""
     over=$(grep -o 'ticks over the 50.0 ms work budget: [0-9]*/[0-9]* ([0-9.]*%) — work mean [0-9.]* ms, worst [0-9.]* ms' \
         "$WORK/$1.log" | tail -1)
-    echo "| $2 | ${over#ticks over the 50.0 ms work budget: } |"
+    [[ -f $WORK/$1.failed ]] && error=" (the rollout failed: $(grep -E 'ERROR|Error' "$WORK/$1.log" | tail -1 | sed 's/.*py:[0-9]* //'))"
+    echo "| $2 | ${over#ticks over the 50.0 ms work budget: }$error |"
 }
 
 echo "| engine | ticks over the 50 ms budget (share), work mean and worst |"
@@ -68,8 +69,8 @@ if not served:  # the message type's spelling differs: every policy operation wi
 trips = re.findall(r"turnaround mean/max=([0-9.]+)/([0-9.]+)s", open(sys.argv[2]).read())
 print()
 if served:
-    q = statistics.quantiles(served, n=20) if len(served) > 1 else served * 19
-    print(f"server time per request: median {statistics.median(served):.1f} ms, p95 {q[18]:.1f} ms, "
+    p95 = f", p95 {statistics.quantiles(served, n=20)[18]:.1f} ms" if len(served) >= 20 else ""
+    print(f"server time per request: median {statistics.median(served):.1f} ms{p95}, "
           f"max {max(served):.1f} ms over {len(served)} requests")
 if trips:
     print(f"client round trip (last progress line): mean {float(trips[-1][0]) * 1e3:.1f} ms, "
