@@ -3,7 +3,7 @@
 The plugin supports both lines from one code base without version checks: every difference below is met
 by code that is correct on both (it asks LeRobot for what it has, never for its version). This module names
 them all in one place, and holds the values and the small adapters that have to be shared by the lines.
-Items 1-8 arrived with LeRobot 0.5 / 0.6 and hold on 0.7; items 9-12 are new in 0.7.
+Items 1-8 arrived with LeRobot 0.5 / 0.6 and hold on 0.7; items 9-14 are new in 0.7.
 
 1. `PreTrainedPolicy.push_model_to_hub` calls `generate_model_card(dataset_repo_id, model_type, license,
    tags)` on 0.4 and adds `cfg=` (the train config) and `dataset_meta=` on 0.6: `MEATPolicy`'s override

@@ -2,6 +2,8 @@
 lazy gym registration (no simulator is imported here)."""
 
 import dataclasses
+import subprocess
+import sys
 
 import gymnasium as gym
 import pytest
@@ -50,3 +52,11 @@ def test_registration_is_lazy_and_skips_tasks_of_other_env_types(monkeypatch):
             assert entry.entry_point == configs.GYM_ENTRY_POINT  # strings: the simulator is imported on make
             assert entry.kwargs == {"simulator": configs.ENTRY_POINTS["aloha_fast"], "task": spec.name}
     assert "lerobot_meat/Other-v0" not in gym.registry  # no simulator for that env type here
+
+
+def test_importing_the_namespace_registers_the_ids_where_gymnasium_is_loaded():
+    """LeRobot 0.7's env workers import a gym id's namespace (`lerobot_meat`) to register it. (That importing
+    the plugin loads no gymnasium of its own is tests/test_layering.py's.)"""
+    code = "import gymnasium, lerobot_meat\nprint('lerobot_meat/AlohaTransferCube-v0' in gymnasium.registry)"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.split()[-1] == "True", result.stdout + result.stderr
