@@ -116,6 +116,9 @@ DEPLOYMENT_PREFIX = "rollout_" if LEROBOT_DEPLOYS_WITH_ROLLOUT else "eval_"
 # `lerobot-policy-server` (`remote`, its flags given by the caller). None: the command has no choice (0.4).
 INFERENCE_FLAGS = {
     "sync": ["--inference.type=sync"],
+    # LeRobot's opt-in compile of predict_action_chunk; dynamo's graph capture (where a host read would break
+    # the graph) without inductor's code generation, which costs minutes on this CPU.
+    "sync_compiled": ["--inference.type=sync", "--use_torch_compile=true", "--torch_compile_backend=eager"],
     "background_chunks": ["--inference.type=rtc", "--inference.rtc.enabled=false"],
     "remote": ["--inference.type=remote"],
 }
