@@ -170,7 +170,7 @@ def test_meat_trains_on_the_recording_and_drives_the_simulated_arm(trained_on_re
         for text in ("prediction_steps=10", "execution_steps=10", "'observation.state'",
                      "'observation.images.side'", "'observation.images.front'", "name='action'"):  # fmt: skip
             assert text in contract.group(1), (text, contract.group(1)[:2000])
-        assert "Session released" in served and "reason=client_close" in served, served[-3000:]
+        assert "reason=client_close" in served, served[-3000:]  # the rollout let go of the deployment itself
     else:
         output = run(deploy_command(ROBOT, checkpoint, flags, fps=20, inference=inference), tmp_path)
     _, steps = tracking_error(output)
