@@ -29,6 +29,35 @@ def observation(seed=1):
     return {k: batch[k] for k in ("observation.images.top", "observation.state")}
 
 
+def test_eval_mode_loss_is_acts_loss_and_only_reports_the_balancing_loss():
+    """lerobot-train's held-out eval_loss calls forward in eval mode: MEAT's must follow ACT's rule (the
+    reconstruction loss alone), so the two policies' eval losses compare. Without a VAE, ACT's forward also
+    runs in eval mode on LeRobot 0.4."""
+    batch = training_batch()
+    torch.manual_seed(0)
+    meat = MEATPolicy(
+        tiny_config(use_vae=False, moe_layers=["encoder", "decoder"], router_aux_loss_coef=0.5, dropout=0.0)
+    )
+    act = ACTPolicy(meat.config)
+    # ACT's weights everywhere but in the MoE slots: the same backbone, attention and heads.
+    act.load_state_dict(meat.state_dict(), strict=False)
+    meat.eval()
+    act.eval()
+    with torch.no_grad():
+        meat_loss, meat_info = meat.forward(batch)
+    assert meat_info["router_aux_loss"] > 0  # still reported
+    assert meat_loss.item() == pytest.approx(meat_info["l1_loss"], rel=1e-6)
+    with torch.no_grad():
+        act_loss, act_info = act.forward(batch)
+    assert act_loss.item() == pytest.approx(act_info["l1_loss"], rel=1e-6)
+
+    meat.train()
+    train_loss, train_info = meat.forward(batch)
+    assert train_loss.item() == pytest.approx(
+        train_info["l1_loss"] + 0.5 * train_info["router_aux_loss"], rel=1e-5
+    )
+
+
 def test_moe_replaces_the_ffn_of_every_requested_stack():
     policy = MEATPolicy(
         tiny_config(n_encoder_layers=2, n_decoder_layers=3, moe_layers=["encoder", "decoder"])

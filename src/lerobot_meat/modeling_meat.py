@@ -110,6 +110,8 @@ class MEATPolicy(CheckedWeights, ACTPolicy):
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
         """ACT's loss + `router_aux_loss_coef` * mean load-balancing loss (when `load_balancing="aux_loss"`).
 
+        The balancing term is a training objective: in eval mode (`lerobot-train`'s held-out `eval_loss`) the
+        loss is ACT's alone, so MEAT's eval loss compares with ACT's, and the term is only reported.
         The returned dict adds `router_aux_loss` and, over MoE layers, the mean and worst normalized entropy
         of expert usage and the fewest effective experts (1 = collapsed onto one expert, N = uniform).
         """
@@ -129,7 +131,7 @@ class MEATPolicy(CheckedWeights, ACTPolicy):
         if not decisions:  # e.g. only the VAE encoder is MoE and it did not run (eval mode)
             return loss, loss_dict
         aux_loss = torch.stack([decision.load_balancing_loss() for decision in decisions]).mean()
-        if self.config.load_balancing == "aux_loss":
+        if self.config.load_balancing == "aux_loss" and self.training:
             loss = loss + self.config.router_aux_loss_coef * aux_loss
         figures, effective_experts = routing_health_tensors(decisions)
         names = [f"{decision.stack}.{decision.layer_index}" for decision in decisions]
