@@ -258,6 +258,7 @@ def test_publishing_pushes_weights_config_processors_and_meats_card(monkeypatch)
                  "policy_preprocessor.json", "policy_postprocessor.json"):  # fmt: skip
         assert name in repo, sorted(repo)
     card = repo["README.md"].decode()
+    assert_lerobot_card_with_meat_section(card)
     for text in (
         "Mixture-of-Experts Action Chunking Transformer",
         "top-2 of 4",
@@ -272,6 +273,20 @@ def test_publishing_pushes_weights_config_processors_and_meats_card(monkeypatch)
 
     weights = load(repo["model.safetensors"])
     torch.testing.assert_close(weights["model.action_head.weight"], policy.model.action_head.weight)
+
+
+def assert_lerobot_card_with_meat_section(card: str) -> None:
+    """LeRobot's own sections first, as LeRobot renders them for the installed line, then MEAT's."""
+    lerobot_sections = ("# Model Card for meat", "## How to Get Started with the Model", "## Model Details")
+    for heading in lerobot_sections:
+        assert heading in card, heading
+    meat_heading = "## MEAT: Mixture-of-Experts Action Chunking Transformer"
+    assert card.count(meat_heading) == 1
+    assert card.index(meat_heading) > max(card.index(heading) for heading in lerobot_sections)
+    assert "Model type not recognized" not in card
+    header = card.split("---")[1]
+    for tag in ("lerobot", "robotics", "meat", "mixture-of-experts"):
+        assert f"- {tag}" in header, tag
 
 
 @pytest.fixture
@@ -292,8 +307,9 @@ def test_the_card_states_training_steps_when_the_train_config_is_known(card_vali
     )
     card = policy.generate_model_card("someone/aloha_scripted", "meat", None, None, cfg=train_cfg)
     assert "Trained for 123 steps at batch size 8 on `someone/aloha_scripted`" in str(card)
+    assert_lerobot_card_with_meat_section(str(card))
     without_cfg = policy.generate_model_card("someone/aloha_scripted", "meat", None, None)
-    assert "Trained on `someone/aloha_scripted`" in str(without_cfg)
+    assert "Trained with LeRobot." in str(without_cfg)
 
 
 def test_parameter_counts_of_a_config_equal_those_of_its_built_policy():
@@ -319,7 +335,7 @@ def test_lerobots_card_renderer_is_wrapped_once_and_leaves_other_policies_alone(
 
     act_card = str(wrapped(ACTConfig()))
     assert "Action Chunking with Transformers" in act_card and "Mixture-of-Experts" not in act_card
-    assert "Mixture-of-Experts Action Chunking Transformer" in str(wrapped(tiny_config()))
+    assert_lerobot_card_with_meat_section(str(wrapped(tiny_config())))
 
 
 def test_chunk_serving_refuses_temporal_ensembling_and_describes_plain_chunks():

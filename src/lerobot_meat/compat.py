@@ -32,10 +32,10 @@ Items 1-8 arrived with LeRobot 0.5 / 0.6 and hold on 0.7; items 9-14 are new in 
    The robots need nothing for either; the tests and examples call whichever the installed LeRobot has.
 9. LeRobot 0.7 publishes a trained policy with `publish_trained_model` (`lerobot.common.train_utils`), which
    renders the model card with that module's free function `generate_model_card(model_cfg, cfg,
-   dataset_meta)` and never calls the policy's method: `install_meat_model_card` makes that function render
-   MEAT's card for a MEAT config (and LeRobot's own for every other), and is called when the plugin is
-   imported into a process that already holds the module (`lerobot-train` does) and when a MEAT policy is
-   pushed (which publishing does before it renders the card).
+   dataset_meta)` and never calls the policy's method: `install_meat_model_card` makes that function
+   append MEAT's section to LeRobot's card for a MEAT config (and leave every other card alone), and is
+   called when the plugin is imported into a process that already holds the module (`lerobot-train`
+   does) and when a MEAT policy is pushed (which publishing does before it renders the card).
 10. `lerobot-train` tracks runs with Weights & Biases (`--wandb.*`, off by default) up to 0.6 and with Trackio
    (`--trackio.*`, on by default) on 0.7: `tracking_off_flags()` gives the flag that keeps a run untracked.
 11. `make_env` keys its vector envs by the config's type up to 0.6 and by task suite on 0.7
@@ -85,7 +85,7 @@ def only_vector_env(envs: dict[str, dict[int, Any]]) -> Any:
 
 
 def install_meat_model_card() -> None:
-    """Make LeRobot 0.7's publishing render MEAT's model card for MEAT policies (difference 9).
+    """Make LeRobot 0.7's publishing append MEAT's section to the card of MEAT policies (difference 9).
 
     Does nothing where `lerobot.common.train_utils` is not imported yet or has no `publish_trained_model`
     (LeRobot 0.4 calls `MEATPolicy.generate_model_card` itself); idempotent.
@@ -101,16 +101,10 @@ def install_meat_model_card() -> None:
     def generate_model_card(model_cfg: Any, cfg: Any = None, dataset_meta: Any = None) -> Any:
         if getattr(model_cfg, "type", None) != "meat":
             return lerobot_generate(model_cfg, cfg=cfg, dataset_meta=dataset_meta)
-        from lerobot_meat.model_card import meat_model_card, parameter_counts_of  # noqa: PLC0415
+        from lerobot_meat.model_card import parameter_counts_of, with_meat_section  # noqa: PLC0415
 
-        return meat_model_card(
-            model_cfg,
-            parameter_counts_of(model_cfg),
-            dataset_repo_id=cfg.dataset.repo_id if cfg is not None else None,
-            license=getattr(model_cfg, "license", None),
-            tags=getattr(model_cfg, "tags", None),
-            cfg=cfg,
-        )
+        lerobot_card = lerobot_generate(model_cfg, cfg=cfg, dataset_meta=dataset_meta)
+        return with_meat_section(lerobot_card, model_cfg, parameter_counts_of(model_cfg), cfg)
 
     generate_model_card.renders_meat_cards = True
     train_utils.generate_model_card = generate_model_card

@@ -1,19 +1,29 @@
-"""MEAT's model card: what MEAT is, its MoE settings and parameter counts, the paper, how to load it.
+"""MEAT's model card: LeRobot's own card for the installed line, with MEAT's section appended.
 
-Rendered by `MEATPolicy.generate_model_card` where LeRobot calls the policy's method (0.4), and by the
-free function LeRobot 0.7's publishing calls, through `compat.install_meat_model_card`.
+One builder for every line: `MEATPolicy.generate_model_card` passes it the card LeRobot 0.4's policy method
+renders, and the free function LeRobot 0.7's publishing calls passes it that function's card
+(`compat.install_meat_model_card`). LeRobot's sections (dataset, features, commands) stay as LeRobot writes
+them; MEAT adds what MEAT is, its MoE settings and parameter counts, and the paper.
 """
 
 import copy
 from importlib.resources import files
 from typing import Any
 
+import jinja2
 import torch
-from huggingface_hub import ModelCard, ModelCardData
+from huggingface_hub import ModelCard
 
 from lerobot_meat.configuration_meat import MEATConfig
 
 PAPER_URL = "https://doi.org/10.1016/j.robot.2026.105616"
+MEAT_TAGS = ("meat", "mixture-of-experts", "act")
+# LeRobot 0.4's template has no summary for a policy type it does not ship: MEAT's replaces that line.
+_UNKNOWN_TYPE_LINE = "_Model type not recognized — please update this template._"
+_SUMMARY = (
+    "**MEAT** is ACT with sparse Mixture-of-Experts feed-forward layers: see "
+    "[its section](#meat-mixture-of-experts-action-chunking-transformer) below."
+)
 
 
 def parameter_counts(policy: Any) -> dict[str, int]:
@@ -38,33 +48,18 @@ def parameter_counts_of(config: MEATConfig) -> dict[str, int]:
         return parameter_counts(MEATPolicy(config))
 
 
-def meat_model_card(
-    config: MEATConfig,
-    counts: dict[str, int],
-    dataset_repo_id: str | None,
-    license: str | None,
-    tags: list[str] | None,
-    cfg: Any = None,
-) -> ModelCard:
-    """The card of a MEAT policy; `cfg` (LeRobot's train config, when known) adds its steps and batch size."""
-    card_data = ModelCardData(
-        license=license or "apache-2.0",
-        library_name="lerobot",
-        pipeline_tag="robotics",
-        tags=sorted(set(tags or []) | {"robotics", "lerobot", "meat", "mixture-of-experts", "act"}),
-        model_name="meat",
-        datasets=dataset_repo_id,
-    )
+def meat_section(config: MEATConfig, counts: dict[str, int], cfg: Any = None) -> str:
+    """MEAT's Markdown section; `cfg` (LeRobot's train config, when known) adds its steps, batch size and
+    dataset."""
+    dataset_repo_id = getattr(getattr(cfg, "dataset", None), "repo_id", None)
     on_dataset = f" on `{dataset_repo_id}`" if dataset_repo_id else ""
     training = (
         f"Trained for {cfg.steps} steps at batch size {cfg.batch_size}{on_dataset}."
         if cfg is not None and getattr(cfg, "steps", None)
-        else f"Trained{on_dataset}."
+        else "Trained with LeRobot."
     )
-    template = files("lerobot_meat").joinpath("templates/meat_modelcard_template.md").read_text("utf-8")
-    card = ModelCard.from_template(
-        card_data,
-        template_str=template,
+    template = files("lerobot_meat").joinpath("templates/meat_modelcard_section.md").read_text("utf-8")
+    return jinja2.Template(template, keep_trailing_newline=True).render(
         paper_url=PAPER_URL,
         n_experts=config.n_experts,
         top_k=config.top_k,
@@ -76,6 +71,16 @@ def meat_model_card(
         total_params_m=f"{counts['total'] / 1e6:.1f}",
         active_params_m=f"{counts['active_per_token'] / 1e6:.1f}",
         training=training,
+        repo_id=config.repo_id or "<user>/<repo>",
     )
-    card.validate()
+
+
+def with_meat_section(
+    lerobot_card: ModelCard, config: MEATConfig, counts: dict[str, int], cfg: Any = None
+) -> ModelCard:
+    """LeRobot's card (metadata and sections as LeRobot rendered them) + MEAT's section and tags."""
+    body = lerobot_card.text.replace(_UNKNOWN_TYPE_LINE, _SUMMARY).rstrip()
+    section = meat_section(config, counts, cfg)
+    card = ModelCard(f"---\n{lerobot_card.data.to_yaml()}\n---\n{body}\n\n{section}")
+    card.data.tags = sorted(set(card.data.tags or []) | set(MEAT_TAGS))
     return card

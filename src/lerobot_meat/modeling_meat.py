@@ -16,7 +16,7 @@ from torch import Tensor, nn
 from lerobot_meat.checkpoints import CheckedWeights
 from lerobot_meat.compat import install_meat_model_card
 from lerobot_meat.configuration_meat import MEATConfig
-from lerobot_meat.model_card import meat_model_card, parameter_counts
+from lerobot_meat.model_card import parameter_counts, with_meat_section
 from lerobot_meat.moe import FeedForward, SparseMoE
 from lerobot_meat.routing_health import HEALTH_KEYS, CollapseMonitor, routing_health_tensors
 
@@ -178,12 +178,13 @@ class MEATPolicy(CheckedWeights, ACTPolicy):
         cfg: Any = None,
         dataset_meta: Any = None,
     ) -> ModelCard:
-        """MEAT's model card (`lerobot_meat.model_card`), where LeRobot asks the policy for it.
+        """LeRobot 0.4's card with MEAT's section (`lerobot_meat.model_card`), where 0.4 asks the policy.
 
-        LeRobot 0.4 calls this with the first four arguments; later lines pass the training config (`cfg`,
-        whose steps and batch size the card then states) and the dataset metadata (unused here).
+        LeRobot 0.4 calls this with the first four arguments; `cfg` (the training config, whose steps and
+        batch size MEAT's section then states) and `dataset_meta` are accepted for callers that pass them.
         """
-        return meat_model_card(self.config, parameter_counts(self), dataset_repo_id, license, tags, cfg)
+        lerobot_card = super().generate_model_card(dataset_repo_id, model_type, license, tags)
+        return with_meat_section(lerobot_card, self.config, parameter_counts(self), cfg)
 
     def push_to_hub(self, *args: Any, **kwargs: Any) -> Any:
         """Hub push of the weights and config; on LeRobot 0.7 publishing renders the card right after this,
