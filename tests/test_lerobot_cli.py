@@ -14,6 +14,7 @@ from safetensors.torch import load_file
 from helpers import TINY_POLICY_FLAGS, tiny_config, write_tiny_dataset
 from lerobot_meat import MEATPolicy, make_meat_pre_post_processors
 from lerobot_meat.compat import tracking_off_flags
+from lerobot_meat.modeling_meat import COLLAPSE_MONITOR_STATE_FILE
 
 pytestmark = pytest.mark.slow
 BIN = Path(sys.executable).parent
@@ -112,6 +113,16 @@ def test_resume_restores_the_aux_free_bias(trained_run):
     after = expert_biases(trained_run / "checkpoints" / "000012")
     for name, bias in after.items():
         assert (bias - before[name]).abs().max() <= 2 * RATE + 1e-6, name
+    # The collapse monitor's counters are training state (not weights), and the resumed run went on from them.
+    steps = {}
+    for step in ("000010", "000012"):
+        state_file = trained_run / "checkpoints" / step / "training_state" / COLLAPSE_MONITOR_STATE_FILE
+        state = json.loads(state_file.read_text())
+        assert len(state["streak"]) == len(state["layer_names"]) == 3
+        steps[step] = state["step"]
+    assert steps == {"000010": 10, "000012": 12}
+    pretrained_dir = trained_run / "checkpoints" / "000012" / "pretrained_model"
+    assert not (pretrained_dir / COLLAPSE_MONITOR_STATE_FILE).exists()
 
 
 def test_lerobot_eval_runs_a_checkpoint_in_gym_aloha(trained_run, tmp_path):

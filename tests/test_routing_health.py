@@ -43,3 +43,22 @@ def test_collapse_monitor_accepts_a_mapping_and_keeps_one_counter_per_layer():
     fired = [monitor.update(values) for _ in range(1000)]
     assert [len(names) for names in fired[:4]] == [0, 0, 15, 0]  # once per collapse, at the patience
     assert monitor.streak.shape == (15,) and monitor.step == 1000 and int(monitor.streak.max()) == 1000
+
+
+def test_collapse_monitor_state_survives_a_json_round_trip_and_keeps_counting():
+    """A resumed run restores the counters: a streak started before the checkpoint fires on time after it,
+    and a warning already given is not given again."""
+    import json
+
+    monitor = CollapseMonitor(patience=3)
+    for _ in range(2):
+        monitor.update({"encoder.0": 1.0, "decoder.0": 1.0})
+    monitor.streak[1] = 5  # decoder.0 already collapsed (and warned) before
+    monitor.warned[1] = True
+    resumed = CollapseMonitor(patience=3)
+    resumed.load_state_dict(json.loads(json.dumps(monitor.state_dict())))
+    assert resumed.step == 2 and resumed.layer_names == ["encoder.0", "decoder.0"]
+    assert resumed.update({"encoder.0": 1.0, "decoder.0": 1.0}) == ["encoder.0"]  # the 3rd collapsed step
+    assert resumed.step == 3 and resumed.streak.tolist() == [3, 6]
+    fresh = CollapseMonitor(patience=3)
+    assert fresh.load_state_dict(CollapseMonitor().state_dict()) is None and fresh.streak is None

@@ -6,11 +6,14 @@ ACT's own forward code runs as is; MEAT only adds the router losses, the routing
 aux-free bias update.
 """
 
+import json
+from pathlib import Path
 from typing import Any
 
 import torch
 from huggingface_hub import ModelCard
 from lerobot.policies.act.modeling_act import ACT, ACTPolicy, get_activation_fn
+from lerobot.utils.constants import PRETRAINED_MODEL_DIR, TRAINING_STATE_DIR
 from torch import Tensor, nn
 
 from lerobot_meat.checkpoints import CheckedWeights
@@ -22,6 +25,8 @@ from lerobot_meat.routing_health import HEALTH_KEYS, CollapseMonitor, routing_he
 
 # Stacks whose tokens end with the action chunk, so `action_is_pad` marks their trailing tokens.
 _STACKS_ENDING_WITH_ACTIONS = ("vae_encoder", "decoder")
+# The collapse monitor's counters, beside LeRobot's optimizer and scheduler state in a training checkpoint.
+COLLAPSE_MONITOR_STATE_FILE = "meat_collapse_monitor.json"
 
 
 def _identity(x: Tensor) -> Tensor:
@@ -169,6 +174,25 @@ class MEATPolicy(CheckedWeights, ACTPolicy):
         for moe in self.moe_modules():
             moe.update_expert_bias(self.config.aux_free_bias_update_rate)
 
+    def _save_pretrained(self, save_directory: Path) -> None:
+        """LeRobot's save; inside a training checkpoint (`<step>/pretrained_model/`) also the collapse
+        monitor's counters, into `<step>/training_state/` where `--resume=true` finds them."""
+        super()._save_pretrained(save_directory)
+        state_file = _collapse_monitor_state_file(save_directory)
+        if state_file is not None and _is_main_process():
+            state_file.parent.mkdir(parents=True, exist_ok=True)
+            state_file.write_text(json.dumps(self.collapse_monitor.state_dict()))
+
+    @classmethod
+    def from_pretrained(cls, pretrained_name_or_path: str | Path, *args: Any, **kwargs: Any) -> "MEATPolicy":
+        """LeRobot's load; from a training checkpoint (what `--resume=true` loads), the collapse monitor goes
+        on from its saved counters."""
+        policy = super().from_pretrained(pretrained_name_or_path, *args, **kwargs)
+        state_file = _collapse_monitor_state_file(Path(pretrained_name_or_path))
+        if state_file is not None and state_file.is_file():
+            policy.collapse_monitor.load_state_dict(json.loads(state_file.read_text()))
+        return policy
+
     def generate_model_card(
         self,
         dataset_repo_id: str,
@@ -191,6 +215,13 @@ class MEATPolicy(CheckedWeights, ACTPolicy):
         so MEAT's card renderer is put in place first (`compat.install_meat_model_card`)."""
         install_meat_model_card()
         return super().push_to_hub(*args, **kwargs)
+
+
+def _collapse_monitor_state_file(pretrained_dir: Path) -> Path | None:
+    """Where a training checkpoint keeps the monitor's counters; None outside LeRobot's checkpoint layout."""
+    if pretrained_dir.name != PRETRAINED_MODEL_DIR:
+        return None
+    return pretrained_dir.parent / TRAINING_STATE_DIR / COLLAPSE_MONITOR_STATE_FILE
 
 
 def _is_main_process() -> bool:

@@ -101,6 +101,23 @@ class CollapseMonitor:
             )
         return names
 
+    def state_dict(self) -> dict:
+        """What a resumed run needs to go on counting (JSON-serializable); threshold and patience come from
+        the config."""
+        return {
+            "step": self.step,
+            "layer_names": self.layer_names,
+            "streak": None if self.streak is None else self.streak.tolist(),
+            "warned": None if self.warned is None else self.warned.tolist(),
+        }
+
+    def load_state_dict(self, state: Mapping) -> None:
+        """Restore `state_dict()`'s counters (a run resumed from a checkpoint keeps each layer's streak)."""
+        self.step = int(state["step"])
+        self.layer_names = None if state["layer_names"] is None else list(state["layer_names"])
+        self.streak = None if state["streak"] is None else np.asarray(state["streak"], dtype=np.int64)
+        self.warned = None if state["warned"] is None else np.asarray(state["warned"], dtype=bool)
+
 
 HEALTH_KEYS = ("routing_entropy_mean", "routing_entropy_min", "routing_effective_experts_min")
 
