@@ -15,7 +15,7 @@ from lerobot_meat import MEATPolicy
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "lerobot_meat"
 CORE = {"configuration_meat", "modeling_meat", "processor_meat", "moe", "routing_health", "model_card",
-        "checkpoints", "compat"}  # fmt: skip
+        "checkpoints", "compat", "extras"}  # fmt: skip
 # What the plugin entry point may load: the core, and the light registry, spec and env configs.
 PLUGIN_MODULES = {
     "lerobot_meat",

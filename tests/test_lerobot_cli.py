@@ -202,3 +202,42 @@ def test_lerobot_train_on_a_recorded_scripted_dataset(tmp_path):
     run([str(BIN / "lerobot-train"), *flags, *train_flags(root, out, steps=2)], cwd=tmp_path)
     config = json.loads((out / "checkpoints" / "000002" / "pretrained_model" / "config.json").read_text())
     assert set(config["input_features"]) == {"observation.state", "observation.environment_state"}
+
+
+def test_lora_fine_tuning_needs_no_target_list_and_its_adapter_evaluates(trained_run, dataset, tmp_path):
+    """`lerobot-train --policy.path=<MEAT checkpoint> --peft.method_type=LORA`: MEAT's default targets, only
+    adapter weights saved (the base stays the checkpoint's, the aux-free bias frozen with it), and
+    `lerobot-eval --policy.path=<adapter>` loads the base and the adapter through LeRobot's PEFT branch."""
+    base = trained_run / "checkpoints" / "000010" / "pretrained_model"
+    out = tmp_path / "lora"
+    flags = [f"--policy.path={base}", "--peft.method_type=LORA", "--peft.r=4"]
+    flags += train_flags(dataset, out, steps=3)
+    run([str(BIN / "lerobot-train"), *flags], cwd=tmp_path)
+    adapter = out / "checkpoints" / "000003" / "pretrained_model"
+    adapter_config = json.loads((adapter / "adapter_config.json").read_text())
+    assert adapter_config["base_model_name_or_path"] == str(base)
+    assert not (adapter / "model.safetensors").exists()
+    adapted = load_file(adapter / "adapter_model.safetensors")
+    assert adapted and all("lora_" in name for name in adapted), sorted(adapted)[:5]
+    for kind in (".experts.0.linear1.", ".shared_expert.linear2.", ".self_attn.", ".multihead_attn."):
+        assert any(kind in name for name in adapted), kind
+    assert not any(".router." in name for name in adapted)
+    # LoRA's B starts at zero: three steps moved it, so the adapter does change the policy.
+    assert any(value.abs().max() > 0 for name, value in adapted.items() if "lora_B" in name)
+
+    run(
+        [
+            str(BIN / "lerobot-eval"),
+            f"--policy.path={adapter}",
+            "--env.type=aloha",
+            "--env.task=AlohaTransferCube-v0",
+            "--env.episode_length=8",
+            "--eval.n_episodes=1",
+            "--eval.batch_size=1",
+            "--policy.device=cpu",
+            f"--output_dir={tmp_path / 'eval'}",
+        ],
+        cwd=tmp_path,
+    )
+    info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
+    assert info["overall"]["n_episodes"] == 1

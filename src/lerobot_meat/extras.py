@@ -6,6 +6,7 @@ EXTRAS = {
     "kitchen": "the Franka Kitchen simulation and Minari datasets (the franka_kitchen env, its converter)",
     "robomimic": "the RoboMimic tasks on robosuite (the robomimic env, re-rendering robomimic datasets)",
     "lite6": "the real UFactory Lite 6 arm (xarm-python-sdk)",
+    "peft": "LoRA and the other adapters of lerobot-train --peft.*",
     "ray": "the Ray executor of lerobot-meat-experiment (--executor ray)",
 }
 

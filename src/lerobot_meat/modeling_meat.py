@@ -19,12 +19,18 @@ from torch import Tensor, nn
 from lerobot_meat.checkpoints import CheckedWeights
 from lerobot_meat.compat import install_meat_model_card
 from lerobot_meat.configuration_meat import MEATConfig
+from lerobot_meat.extras import missing_extra
 from lerobot_meat.model_card import parameter_counts, with_meat_section
 from lerobot_meat.moe import FeedForward, SparseMoE
 from lerobot_meat.routing_health import HEALTH_KEYS, CollapseMonitor, routing_health_tensors
 
 # Stacks whose tokens end with the action chunk, so `action_is_pad` marks their trailing tokens.
 _STACKS_ENDING_WITH_ACTIONS = ("vae_encoder", "decoder")
+# LoRA's default targets: every routed and shared expert's two linears and ACT's attention blocks (PEFT
+# adapts a whole `nn.MultiheadAttention`; its `out_proj` alone is read by weight, so an adapter there would
+# be skipped).
+# The router stays frozen: see `_get_default_peft_targets`.
+PEFT_TARGET_MODULES = r".*\.(experts\.\d+|shared_expert)\.linear[12]|.*\.(self_attn|multihead_attn)"
 # The collapse monitor's counters, beside LeRobot's optimizer and scheduler state in a training checkpoint.
 COLLAPSE_MONITOR_STATE_FILE = "meat_collapse_monitor.json"
 
@@ -160,16 +166,36 @@ class MEATPolicy(CheckedWeights, ACTPolicy):
         if _is_main_process():
             self.collapse_monitor.update(dict(zip(names, effective_experts, strict=True)))
 
+    def wrap_with_peft(self, *args: Any, **kwargs: Any) -> Any:
+        """LeRobot's PEFT wrapping (`lerobot-train --peft.*`), with the extra to install named if PEFT is
+        missing."""
+        try:
+            import peft  # noqa: F401, PLC0415 - an optional extra
+        except ImportError as error:
+            raise missing_extra("peft", error) from error
+        return super().wrap_with_peft(*args, **kwargs)
+
+    def _get_default_peft_targets(self) -> dict[str, Any]:
+        """`--peft.method_type=LORA` needs no target list: adapters on the experts and the attention.
+
+        The router and its aux-free bias are frozen under PEFT (`update` leaves the bias alone): a fine-tuned
+        policy routes as the pretrained one does and the base checkpoint holds all of its routing, so the
+        adapter plus the base is the fine-tuned policy exactly. `--peft.full_training_modules='[router]'`
+        trains the routers in full (saved with the adapter) for a task that needs other routing.
+        """
+        return {"target_modules": PEFT_TARGET_MODULES}
+
     def update(self) -> None:
         """After an optimizer step: the collapse check of a compiled forward, and the aux-free bias update.
 
-        Aux-free balancing moves each MoE layer's expert bias toward balance.
+        Aux-free balancing moves each MoE layer's expert bias toward balance (not under PEFT, whose adapters
+        hold no buffer: the bias stays the base checkpoint's).
         """
         pending, self._pending_effective_experts = self._pending_effective_experts, None
         if pending is not None:
             names, effective_experts = pending
             self._update_collapse_monitor(names, effective_experts.tolist())
-        if self.config.load_balancing != "aux_free":
+        if self.config.load_balancing != "aux_free" or self.config.use_peft:
             return
         for moe in self.moe_modules():
             moe.update_expert_bias(self.config.aux_free_bias_update_rate)

@@ -361,8 +361,22 @@ class SparseMoE(nn.Module):
         self.load_since_update.zero_()
 
 
+def _plain_linears(linears: list[nn.Linear], dispatch: str) -> list[nn.Linear]:
+    """The linears, if their weights are all they compute; an adapter (PEFT's LoRA wraps each expert's
+    linears) would be skipped by a dispatch that reads the weights, so it is refused by name."""
+    for linear in linears:
+        if type(linear) is not nn.Linear:
+            raise ValueError(
+                f"dispatch {dispatch!r} reads the experts' weights and would skip their "
+                f"{type(linear).__name__} wrapper (e.g. a LoRA adapter): use dispatch 'auto', 'sorted' or "
+                "'dense', which call the experts"
+            )
+    return linears
+
+
 def _stacked_linear(x: Tensor, linears: list[nn.Linear]) -> Tensor:
     """x (N, C, in) through N linears, expert n on x[n]: one batched matmul, (N, C, in) -> (N, C, out)."""
+    linears = _plain_linears(linears, "padded")
     weight = torch.stack([linear.weight for linear in linears]).transpose(1, 2)  # (N, in, out)
     if linears[0].bias is None:
         return torch.bmm(x, weight)
@@ -372,6 +386,7 @@ def _stacked_linear(x: Tensor, linears: list[nn.Linear]) -> Tensor:
 
 def _grouped_linear(x: Tensor, linears: list[nn.Linear], offsets: Tensor, expert_of_row: Tensor) -> Tensor:
     """Rows of x (R, in) grouped by expert (group n ends at offsets[n]), each through its linear: (R, out)."""
+    linears = _plain_linears(linears, "grouped")
     weight = torch.stack([linear.weight for linear in linears]).transpose(1, 2)  # (N, in, out)
     # The weights take the rows' dtype: under autocast the rows may already be half precision.
     y = torch._grouped_mm(x, weight.to(x.dtype), offs=offsets)
