@@ -38,7 +38,7 @@ requirements = [
 ]
 lines = {"3.10": ">=0.4.4,<0.5", "3.11": ">=0.4.4,<0.5", "3.12": ">=0.7,<0.8", "3.13": ">=0.7,<0.8"}
 for python, line in lines.items():
-    for extra in ("", "aloha", "bench", "kitchen", "peft"):
+    for extra in ("", "aloha", "async", "bench", "kitchen", "peft"):
         environment = {"python_version": python, "extra": extra}
         got = {
             r.specifier for r in requirements if r.name == "lerobot" and (r.marker is None or r.marker.evaluate(environment))

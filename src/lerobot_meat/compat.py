@@ -108,3 +108,12 @@ def install_meat_model_card() -> None:
 
     generate_model_card.renders_meat_cards = True
     train_utils.generate_model_card = generate_model_card
+
+
+def render_card_with_lerobots_function(model_cfg: Any, cfg: Any = None, dataset_meta: Any = None) -> Any:
+    """The card LeRobot 0.7's publishing renders for this config (MEAT's section included, difference 9),
+    for `MEATPolicy.generate_model_card` where `PreTrainedPolicy` has no such method to extend."""
+    from lerobot.common import train_utils  # noqa: PLC0415 - LeRobot 0.7 only
+
+    install_meat_model_card()
+    return train_utils.generate_model_card(model_cfg, cfg=cfg, dataset_meta=dataset_meta)

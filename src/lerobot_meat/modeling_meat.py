@@ -17,7 +17,7 @@ from lerobot.utils.constants import PRETRAINED_MODEL_DIR, TRAINING_STATE_DIR
 from torch import Tensor, nn
 
 from lerobot_meat.checkpoints import CheckedWeights
-from lerobot_meat.compat import install_meat_model_card
+from lerobot_meat.compat import install_meat_model_card, render_card_with_lerobots_function
 from lerobot_meat.configuration_meat import MEATConfig
 from lerobot_meat.extras import missing_extra
 from lerobot_meat.model_card import parameter_counts, with_meat_section
@@ -228,12 +228,16 @@ class MEATPolicy(CheckedWeights, ACTPolicy):
         cfg: Any = None,
         dataset_meta: Any = None,
     ) -> ModelCard:
-        """LeRobot 0.4's card with MEAT's section (`lerobot_meat.model_card`), where 0.4 asks the policy.
+        """LeRobot's card with MEAT's section (`lerobot_meat.model_card`): LeRobot 0.4 asks the policy for
+        it (with the first four arguments); on 0.7 this renders what 0.7's publishing renders.
 
-        LeRobot 0.4 calls this with the first four arguments; `cfg` (the training config, whose steps and
-        batch size MEAT's section then states) and `dataset_meta` are accepted for callers that pass them.
+        `cfg` (the training config, whose steps and batch size MEAT's section then states) and `dataset_meta`
+        are accepted for callers that pass them.
         """
-        lerobot_card = super().generate_model_card(dataset_repo_id, model_type, license, tags)
+        lerobot_method = getattr(super(), "generate_model_card", None)
+        if lerobot_method is None:  # LeRobot 0.7 renders cards with a free function (compat item 9)
+            return render_card_with_lerobots_function(self.config, cfg, dataset_meta)
+        lerobot_card = lerobot_method(dataset_repo_id, model_type, license, tags)
         return with_meat_section(lerobot_card, self.config, parameter_counts(self), cfg)
 
     def push_to_hub(self, *args: Any, **kwargs: Any) -> Any:

@@ -2,11 +2,13 @@
 `lerobot-record` with the leader, `lerobot-train --policy.type=meat` on it, and the checkpoint deployed with
 `lerobot-record --policy.path` (LeRobot 0.4) or `lerobot-rollout --strategy.type=episodic` (0.7: with
 `--inference.type=sync`, with chunk inference in a background thread, and with chunks served by
-`lerobot-policy-server` from another process over Zenoh on loopback)."""
+`lerobot-policy-server` from another process over Zenoh on loopback), and on 0.4 chunks from
+`lerobot-meat-policy-server` to LeRobot's async robot client over gRPC on loopback."""
 
 import json
 import os
 import re
+import signal
 import socket
 import subprocess
 import sys
@@ -20,6 +22,7 @@ import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from helpers import DEPLOYMENT_INFERENCE, DEPLOYMENT_PREFIX, deploy_command, train_command
+from lerobot_meat.serving.policy_server import LEROBOT_0_7_WAY
 
 pytestmark = pytest.mark.slow
 BIN = Path(sys.executable).parent
@@ -75,13 +78,24 @@ def recorded(tmp_path_factory) -> Path:
 DEPLOYMENT, SEMANTICS = "meat_lite6", "lite6_follower_joint_positions"
 
 
+def free_loopback_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def wait_for(text: str, log: Path, process: subprocess.Popen, seconds: float = 120) -> None:
+    deadline = time.monotonic() + seconds
+    while text not in log.read_text():
+        assert process.poll() is None and time.monotonic() < deadline, log.read_text()[-3000:]
+        time.sleep(0.5)
+
+
 @contextmanager
 def policy_server(checkpoint: Path, cwd: Path) -> Iterator[tuple[str, Path]]:
     """`lerobot-policy-server` serving the checkpoint on a free loopback port until the block ends; yields
     its Zenoh endpoint and its log (DEBUG: the advertised contract is in it)."""
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        endpoint = f"tcp/127.0.0.1:{probe.getsockname()[1]}"
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     image = "shape: [48, 64, 3], dtype: uint8, kind: rgb, semantics: camera_hwc"
     names = f"[{', '.join(KEYS)}]"
     state = f"name: observation.state, shape: [7], dtype: float32, names: {names}, semantics: {SEMANTICS}"
@@ -98,10 +112,7 @@ def policy_server(checkpoint: Path, cwd: Path) -> Iterator[tuple[str, Path]]:
     with log.open("w") as out:
         server = subprocess.Popen(command, cwd=cwd, env=env, stdout=out, stderr=subprocess.STDOUT)
     try:
-        deadline = time.monotonic() + 120
-        while "Policy server ready" not in log.read_text():
-            assert server.poll() is None and time.monotonic() < deadline, log.read_text()[-3000:]
-            time.sleep(0.5)
+        wait_for("Policy server ready", log, server)
         yield endpoint, log
     finally:
         server.terminate()
@@ -179,3 +190,51 @@ def test_meat_trains_on_the_recording_and_drives_the_simulated_arm(trained_on_re
     frames = run_data.hf_dataset.with_format("numpy")
     action = np.stack(frames["action"])
     assert action.shape[1] == 7 and np.isfinite(action).all()
+
+
+def test_lerobot_0_4s_async_robot_client_drives_the_simulated_arm_from_a_meat_policy_server(
+    trained_on_recording, tmp_path
+):
+    """LeRobot 0.4: `lerobot-meat-policy-server` (LeRobot's own server, MEAT admitted) serves chunks over gRPC
+    on loopback to LeRobot's own robot client on the simulated arm, stopped with Ctrl-C after some chunks as
+    a user stops it. LeRobot 0.7 has no such server: the command says what to use instead, exit 2."""
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_HOME": str(tmp_path / "hf_home")}
+    server_command = [str(BIN / "lerobot-meat-policy-server")]
+    if DEPLOYMENT_INFERENCE != (None,):  # LeRobot 0.7
+        result = subprocess.run(server_command, cwd=tmp_path, env=env, capture_output=True, text=True)
+        assert result.returncode == 2 and LEROBOT_0_7_WAY in result.stderr, result.stderr[-2000:]
+        return
+    port = free_loopback_port()
+    server_log, client_log = tmp_path / "server.log", tmp_path / "client.log"
+    client_command = [str(Path(sys.executable)), "-m", "lerobot.async_inference.robot_client", *ROBOT,
+                      "--task=move the arm", f"--server_address=127.0.0.1:{port}", "--policy_type=meat",
+                      f"--pretrained_name_or_path={trained_on_recording}", "--policy_device=cpu",
+                      "--actions_per_chunk=10", "--chunk_size_threshold=0.5", "--fps=20"]  # fmt: skip
+    with server_log.open("w") as out:
+        server = subprocess.Popen([*server_command, "--host=127.0.0.1", f"--port={port}", "--fps=20"],
+                                  cwd=tmp_path, env=env, stdout=out, stderr=subprocess.STDOUT)  # fmt: skip
+    try:
+        wait_for("PolicyServer started", server_log, server)
+        with client_log.open("w") as out:
+            client = subprocess.Popen(
+                client_command, cwd=tmp_path, env=env, stdout=out, stderr=subprocess.STDOUT
+            )
+        try:
+            deadline = time.monotonic() + 180
+            while len(re.findall(r"Action chunk #\d+ generated", server_log.read_text())) < 5:
+                assert client.poll() is None and time.monotonic() < deadline, client_log.read_text()[-3000:]
+                time.sleep(0.5)
+        finally:
+            client.send_signal(
+                signal.SIGINT
+            )  # the client's own stop: the arm disconnects, the channel closes
+            client.wait(timeout=60)
+    finally:
+        server.terminate()
+        server.wait(timeout=60)
+    served = server_log.read_text()
+    assert "Policy type: meat" in served, served[-3000:]
+    _, steps = tracking_error(client_log.read_text())
+    assert steps >= 5, client_log.read_text()[-3000:]  # the served actions reached the arm
+    request_ms = [float(ms) for ms in re.findall(r"Observation \d+ \| Total time: ([0-9.]+)ms", served)]
+    assert request_ms and all(ms > 0 for ms in request_ms)
