@@ -20,6 +20,7 @@ from pathlib import Path
 from lerobot_meat.experiments.commands import flag_value
 from lerobot_meat.experiments.execute import dry_run, execute_plan
 from lerobot_meat.experiments.executors import Executor, ExecutorError, LocalExecutor
+from lerobot_meat.experiments.flag_fields import check_flag_fields
 from lerobot_meat.experiments.plan import EXECUTOR_TYPES, Plan, PlanError, load_plan, select_runs
 from lerobot_meat.experiments.policy_fields import check_policy_fields
 from lerobot_meat.experiments.report import write_results
@@ -203,6 +204,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         plan = load_plan(args.plan)
         if args.command in ("validate", "run"):
             check_policy_fields(plan)
+            check_flag_fields(plan)
     except (PlanError, OSError) as error:
         print(f"{PROG}: invalid plan {args.plan}: {error}", file=sys.stderr)
         return 2
