@@ -19,7 +19,7 @@ from pathlib import Path
 from lerobot_meat.evaluation.chunk_error import ChunkErrors
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="lerobot-meat-chunk-error",
         description="Held-out L1 error of predicted action chunks by position.",
@@ -63,7 +63,7 @@ def _parse_models(parser: argparse.ArgumentParser, items: list[str]) -> dict[str
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = _parser()
+    parser = build_parser()
     args = parser.parse_args(argv)
     if args.command == "measure":
         from lerobot_meat.evaluation.chunk_error import measure_chunk_errors

@@ -14,7 +14,8 @@ from lerobot_meat.evaluation.stage_success import (
 from lerobot_meat.tasks import TASKS
 
 
-def main(argv: list[str] | None = None) -> None:
+def build_parser() -> argparse.ArgumentParser:
+    """The command's flags; the docs' commands are parsed with it."""
     parser = argparse.ArgumentParser(
         prog="lerobot-meat-stages", description="Stage-wise success (Table 1) from eval_info.json files."
     )
@@ -29,6 +30,11 @@ def main(argv: list[str] | None = None) -> None:
         default=None,
         help="franka_kitchen: the env's --env.subtask_log file, for per-subtask completion rates",
     )
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = build_parser()
     args = parser.parse_args(argv)
     missing = [str(path) for path in args.eval_info if not path.is_file()]
     if missing:

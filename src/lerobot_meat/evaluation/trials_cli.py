@@ -31,7 +31,8 @@ def parse_stage(task: str, text: str) -> int:
     return names.index(text)
 
 
-def main(argv: list[str] | None = None) -> None:
+def build_parser() -> argparse.ArgumentParser:
+    """The command's subcommands and flags; the docs' commands are parsed with it."""
     parser = argparse.ArgumentParser(prog="lerobot-meat-trials", description=__doc__.split("\n")[0])
     commands = parser.add_subparsers(dest="command", required=True)
     add = commands.add_parser("add", help="append one marked trial to the log")
@@ -45,6 +46,11 @@ def main(argv: list[str] | None = None) -> None:
     report.add_argument("--log", type=Path, required=True)
     report.add_argument("--layout", required=True, choices=[*sorted(LAYOUTS), "efforts"])
     report.add_argument("--output", type=Path, default=None, help="also write the table here")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = build_parser()
     args = parser.parse_args(argv)
     try:
         if args.command == "add":

@@ -17,8 +17,9 @@ if TYPE_CHECKING:
 KITCHEN = "franka_kitchen"  # its script and recorder load the kitchen simulation only when asked for
 
 
-def parse_args(argv: list[str] | None = None):
-    """The recording config of the command line: `RecordingConfig` (ALOHA) or `KitchenRecordingConfig`."""
+def build_parser() -> argparse.ArgumentParser:
+    """The command's flags, without the checks across them (`parse_args`); the docs' commands are parsed with
+    it."""
     parser = argparse.ArgumentParser(
         prog="lerobot-meat-scripted",
         description="Record scripted ALOHA or Franka Kitchen demonstrations as a LeRobotDataset.",
@@ -63,6 +64,12 @@ def parse_args(argv: list[str] | None = None):
         help="Kitchen: complete (default; microwave, kettle, light switch, slide cabinet), partial "
         "(microwave, kettle, bottom burner, light switch) or a comma-separated list of subtasks, in order",
     )
+    return parser
+
+
+def parse_args(argv: list[str] | None = None):
+    """The recording config of the command line: `RecordingConfig` (ALOHA) or `KitchenRecordingConfig`."""
+    parser = build_parser()
     args = parser.parse_args(argv)
     if args.subtasks is not None and args.task != KITCHEN:
         parser.error(f"--subtasks is for --task {KITCHEN} only, got --task {args.task}")
