@@ -149,8 +149,32 @@ def _routing_env_flags(extra: list[str]) -> str | None:
     return None
 
 
+def _policy_server_flags(args: list[str]) -> str | None:
+    """`lerobot-meat-policy-server` runs LeRobot 0.4's draccus `serve`: its flags are `PolicyServerConfig`'s
+    fields. LeRobot 0.7 has no such server (the command says so): there only the flag form is checked."""
+    from lerobot_meat.experiments.flag_fields import FieldError, check_path, flag_path
+
+    malformed = [arg for arg in args if not (arg.startswith("--") and "=" in arg)]
+    if malformed:
+        return f"not --field=value: {' '.join(malformed)}"
+    try:
+        from lerobot.async_inference.configs import PolicyServerConfig
+    except ModuleNotFoundError:  # LeRobot 0.7
+        return None
+    for arg in args:
+        try:
+            check_path(PolicyServerConfig, flag_path(arg), {})
+        except FieldError as error:
+            return f"{arg}: {error}"
+    return None
+
+
 # Commands whose parser leaves flags to another parser: what checks those.
 OTHER_FLAGS: dict[str, Callable[[list[str]], str | None]] = {"lerobot-meat-routing": _routing_env_flags}
+# Commands that are LeRobot's draccus scripts: what checks their flags.
+DRACCUS_FLAGS: dict[str, Callable[[list[str]], str | None]] = {
+    "lerobot-meat-policy-server": _policy_server_flags
+}
 
 
 def command_error(argv: tuple[str, ...]) -> str | None:
@@ -158,6 +182,8 @@ def command_error(argv: tuple[str, ...]) -> str | None:
     script, args = argv[0], list(argv[1:])
     if script not in SCRIPTS:
         return f"{script} is not a console script of pyproject.toml (one of {sorted(SCRIPTS)})"
+    if script in DRACCUS_FLAGS:
+        return DRACCUS_FLAGS[script](args)
     module = importlib.import_module(SCRIPTS[script].partition(":")[0])
     parser = _values_unparsed(module.build_parser())
     stderr = io.StringIO()
@@ -224,8 +250,19 @@ def test_commands_are_extracted_as_the_shell_splits_them():
         ("lerobot-meat-upcycle --act.path=a --output-dir=b --noise_std=0.1", "--noise_std"),
         ("lerobot-meat-routing --policy.path=p --source=env --env.tsk=AlohaInsertion-v0", "no field 'tsk'"),
         ("lerobot-meat-routing --policy.path=p --dataset-root=d", "--dataset-root"),
+        ("lerobot-meat-policy-server --host 0.0.0.0", "not --field=value"),
     ],
-    ids=["misspelt", "abbreviated", "command", "subcommand", "layout", "dashes", "env-field", "routing"],
+    ids=[
+        "misspelt",
+        "abbreviated",
+        "command",
+        "subcommand",
+        "layout",
+        "dashes",
+        "env-field",
+        "routing",
+        "server",
+    ],  # fmt: skip
 )
 def test_a_misspelt_docs_command_fails(line, refused):
     (command,) = doc_commands(Path("doc.md"), f"```bash\n{line}\n```\n")
