@@ -3,15 +3,15 @@
 `lerobot-record --policy.path` (LeRobot 0.4) or `lerobot-rollout --strategy.type=episodic` (0.7: with
 `--inference.type=sync`, with chunk inference in a background thread, and with chunks served by
 `lerobot-policy-server` from another process over Zenoh on loopback), and on 0.4 chunks from
-`lerobot-meat-policy-server` to LeRobot's async robot client over gRPC on loopback."""
+`lerobot-meat-policy-server` to LeRobot 0.4's robot client over gRPC on loopback."""
 
 import json
 import os
 import re
-import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -195,46 +195,64 @@ def test_meat_trains_on_the_recording_and_drives_the_simulated_arm(trained_on_re
 def test_lerobot_0_4s_async_robot_client_drives_the_simulated_arm_from_a_meat_policy_server(
     trained_on_recording, tmp_path
 ):
-    """LeRobot 0.4: `lerobot-meat-policy-server` (LeRobot's own server, MEAT admitted) serves chunks over gRPC
-    on loopback to LeRobot's own robot client on the simulated arm, stopped with Ctrl-C after some chunks as
-    a user stops it. LeRobot 0.7 has no such server: the command says what to use instead, exit 2."""
+    """LeRobot 0.4: `lerobot-meat-policy-server` (LeRobot's own server, MEAT admitted, in a process of its
+    own) serves chunks over gRPC on loopback to LeRobot's own robot client on the simulated arm. The client
+    runs here as its CLI runs it (the control loop in this thread, the action receiver in another); after
+    five chunks its run is ended as Ctrl-C ends it and its own `stop()` disconnects the arm. LeRobot 0.7 has
+    no such server: the command says what to use instead, exit 2."""
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_HOME": str(tmp_path / "hf_home")}
     server_command = [str(BIN / "lerobot-meat-policy-server")]
     if DEPLOYMENT_INFERENCE != (None,):  # LeRobot 0.7
         result = subprocess.run(server_command, cwd=tmp_path, env=env, capture_output=True, text=True)
         assert result.returncode == 2 and LEROBOT_0_7_WAY in result.stderr, result.stderr[-2000:]
         return
+    import draccus
+    from lerobot.async_inference.configs import RobotClientConfig
+    from lerobot.async_inference.robot_client import RobotClient
+    from lerobot.utils.import_utils import register_third_party_plugins
+
+    register_third_party_plugins()  # as the client's CLI does first: the lite6_follower robot type
     port = free_loopback_port()
-    server_log, client_log = tmp_path / "server.log", tmp_path / "client.log"
-    client_command = [str(Path(sys.executable)), "-m", "lerobot.async_inference.robot_client", *ROBOT,
-                      "--task=move the arm", f"--server_address=127.0.0.1:{port}", "--policy_type=meat",
-                      f"--pretrained_name_or_path={trained_on_recording}", "--policy_device=cpu",
-                      "--actions_per_chunk=10", "--chunk_size_threshold=0.5", "--fps=20"]  # fmt: skip
+    server_log = tmp_path / "server.log"
     with server_log.open("w") as out:
         server = subprocess.Popen([*server_command, "--host=127.0.0.1", f"--port={port}", "--fps=20"],
                                   cwd=tmp_path, env=env, stdout=out, stderr=subprocess.STDOUT)  # fmt: skip
     try:
         wait_for("PolicyServer started", server_log, server)
-        with client_log.open("w") as out:
-            client = subprocess.Popen(
-                client_command, cwd=tmp_path, env=env, stdout=out, stderr=subprocess.STDOUT
-            )
-        try:
+        client_config = draccus.parse(RobotClientConfig, args=[
+            *ROBOT, "--task=move the arm", f"--server_address=127.0.0.1:{port}", "--policy_type=meat",
+            f"--pretrained_name_or_path={trained_on_recording}", "--policy_device=cpu",
+            "--actions_per_chunk=10", "--chunk_size_threshold=0.5", "--fps=20"])  # fmt: skip
+        client = RobotClient(client_config)
+        assert client.start(), server_log.read_text()[-3000:]
+
+        def chunks_served() -> int:
+            return len(re.findall(r"Action chunk #\d+ generated", server_log.read_text()))
+
+        def end_the_run_after_five_chunks() -> None:
             deadline = time.monotonic() + 180
-            while len(re.findall(r"Action chunk #\d+ generated", server_log.read_text())) < 5:
-                assert client.poll() is None and time.monotonic() < deadline, client_log.read_text()[-3000:]
+            while chunks_served() < 5 and time.monotonic() < deadline:
                 time.sleep(0.5)
+            client.shutdown_event.set()  # what `client.running` reads: both loops return
+
+        receiver = threading.Thread(target=client.receive_actions, daemon=True)
+        watcher = threading.Thread(target=end_the_run_after_five_chunks, daemon=True)
+        receiver.start()
+        watcher.start()
+        try:
+            # In this thread, as the client's CLI runs it: the simulated cameras' EGL context is this thread's
+            # (the arm connected here).
+            client.control_loop(task=client_config.task)
         finally:
-            client.send_signal(
-                signal.SIGINT
-            )  # the client's own stop: the arm disconnects, the channel closes
-            client.wait(timeout=60)
+            client.stop()  # what the client's CLI does after its loop: the arm disconnects
+            receiver.join(timeout=60)
+        assert not receiver.is_alive() and chunks_served() >= 5, server_log.read_text()[-3000:]
     finally:
         server.terminate()
         server.wait(timeout=60)
     served = server_log.read_text()
     assert "Policy type: meat" in served, served[-3000:]
-    _, steps = tracking_error(client_log.read_text())
-    assert steps >= 5, client_log.read_text()[-3000:]  # the served actions reached the arm
+    # The follower's own count of the targets it tracked: the served actions reached the arm.
+    assert client.robot.tracking.samples >= 5 and client.robot.tracking.max_rad < TRACKING_TOLERANCE_RAD
     request_ms = [float(ms) for ms in re.findall(r"Observation \d+ \| Total time: ([0-9.]+)ms", served)]
     assert request_ms and all(ms > 0 for ms in request_ms)
