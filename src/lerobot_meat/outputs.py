@@ -56,6 +56,29 @@ def _listing(root: Path, limit: int = 5) -> str:
     return f"found {shown}" + (f" and {len(names) - limit} more" if len(names) > limit else "")
 
 
+def check_outside_inputs(
+    destination: Path | str, inputs: Iterable[Path | str | None], flag: str | None = None
+) -> None:
+    """Refuse an output path (a report file or folder) that is, contains or lies inside an existing input:
+    writing there would replace an input or mix the output into it. Inputs that are not local paths (Hub
+    ids) are skipped; `flag` names the output's flag in the message.
+
+    Raises:
+        OutputConflictError: naming both paths.
+    """
+    destination = Path(destination)
+    named = f"{flag}={destination}" if flag else f"the destination {destination}"
+    for source in inputs:
+        if source is None or not Path(source).exists():
+            continue
+        relation = _overlap(destination, Path(source))
+        if relation is not None:
+            raise OutputConflictError(
+                f"{named} {relation} the input {source}; writing there would replace an input or mix the "
+                "output into it, so choose a destination outside it"
+            )
+
+
 def check_destination(
     destination: Path,
     kind: OutputKind,
@@ -75,15 +98,7 @@ def check_destination(
         FileExistsError: `destination` exists and `overwrite` is false.
     """
     destination = Path(destination)
-    for source in inputs:
-        if source is None or not Path(source).exists():
-            continue
-        relation = _overlap(destination, Path(source))
-        if relation is not None:
-            raise OutputConflictError(
-                f"the destination {destination} {relation} the input {source}; "
-                "writing there would replace or delete the input, so choose a destination outside it"
-            )
+    check_outside_inputs(destination, inputs)
     if not destination.exists() and not destination.is_symlink():
         return
     if not overwrite:

@@ -84,6 +84,24 @@ def test_diffusion_without_its_extra_is_refused_before_any_timing(monkeypatch, t
     assert not output.exists()
 
 
+def test_one_file_for_json_and_markdown_is_refused_and_ctrl_c_is_one_line(monkeypatch, tmp_path, capsys):
+    from lerobot_meat.bench import cli
+
+    same = tmp_path / "bench.out"
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--quick", "--no-progress", "--output", str(same), "--markdown", str(same)])
+    assert exit_info.value.code == 2 and "name one file" in capsys.readouterr().err
+
+    def interrupted(settings):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "run_benchmark", interrupted)
+    output = tmp_path / "bench.json"
+    assert main(["--quick", "--no-progress", "--output", str(output)]) == 130
+    assert capsys.readouterr().err.strip() == "lerobot-meat-bench: interrupted; nothing was written"
+    assert not output.exists()
+
+
 def test_python_dash_m_runs_the_command_line(monkeypatch, capsys):
     monkeypatch.setattr(sys, "argv", ["python -m lerobot_meat.bench", "--help"])
     with pytest.raises(SystemExit) as exit_info:

@@ -89,12 +89,50 @@ def test_the_command_measures_compares_and_draws(tmp_path, capsys, assert_png):
             f"--dataset.root={dataset}",
         ],
         "MODEL=FILE": ["compare", "--baseline=act", out, act0],
+        # An output onto an input: the checkpoint, the dataset, or the folder of the compared files.
+        f"--output={tmp_path / 'act0'} is the input": [
+            "measure",
+            f"--output={tmp_path / 'act0'}",
+            f"--policy.path={tmp_path / 'act0'}",
+            f"--dataset.root={dataset}",
+        ],
+        f"--output={dataset / 'e.json'} lies inside the input": [
+            "measure",
+            f"--output={dataset / 'e.json'}",
+            f"--policy.path={tmp_path / 'act0'}",
+            f"--dataset.root={dataset}",
+        ],
+        f"--output-dir={tmp_path} contains the input": [
+            "compare",
+            "--baseline=act",
+            f"--output-dir={tmp_path}",
+            f"act={act0}",
+        ],
     }
     for expected, argv in bad.items():
         with pytest.raises(SystemExit) as raised:
             main(argv)
         assert raised.value.code == 2 and expected in capsys.readouterr().err, expected
     assert not (tmp_path / "x").exists()  # nothing written on bad input
+    assert not (dataset / "e.json").exists() and (tmp_path / "act0" / "model.safetensors").is_file()
+
+
+def test_ctrl_c_while_measuring_is_one_line_and_exit_130(tmp_path, capsys, monkeypatch):
+    from lerobot_meat.evaluation import chunk_error
+
+    dataset = write_tiny_dataset(tmp_path / "data", n_episodes=1, episode_length=12)
+    path = save_policy_checkpoint(MEATPolicy(tiny_config()), dataset, tmp_path / "meat")
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(chunk_error, "measure_chunk_errors", interrupted)
+    out = tmp_path / "e.json"
+    assert main(["measure", f"--policy.path={path}", f"--dataset.root={dataset}", f"--output={out}"]) == 130
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "lerobot-meat-chunk-error: interrupted; nothing was written"
+    )
+    assert not out.exists()
 
 
 def test_errors_by_phase_are_averaged_over_seeds_and_tabled():

@@ -51,6 +51,22 @@ def test_cli_prints_markdown_and_writes_json(tmp_path, capsys):
         main([str(tmp_path / "missing.json"), "--task", "insertion"])
 
 
+def test_a_malformed_eval_info_is_named_and_an_output_onto_an_input_is_refused(tmp_path, capsys):
+    good = write_eval_info(tmp_path / "good.json", [4, 3, 0])
+    broken = tmp_path / "broken.json"
+    broken.write_text('{"per_task": [')
+    with pytest.raises(SystemExit) as raised:
+        main([str(good), str(broken), "--task", "transfer_cube"])
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert raised.value.code == 2 and f"{broken} is not valid JSON" in err, err
+    before = good.read_text()
+    with pytest.raises(SystemExit) as raised:  # --output onto its own input would replace it
+        main([str(good), "--task", "transfer_cube", "--output", str(good)])
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert raised.value.code == 2 and f"--output={good} is the input {good}" in err, err
+    assert good.read_text() == before
+
+
 def test_kitchen_p1_to_p4_from_hand_written_max_rewards():
     from lerobot_meat.evaluation.stage_success import aggregate_runs
 

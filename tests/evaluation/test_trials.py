@@ -104,6 +104,11 @@ def test_the_cli_adds_trials_by_stage_name_and_reports(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["add", "--log", str(log), "--task", "lite6_chopsticks", "--model", "M", "--stage", "fly"])
     assert "one of ['start', 'locate_1'" in capsys.readouterr().err
+    before = log.read_text()
+    with pytest.raises(SystemExit) as raised:  # the table written over the log would lose every trial
+        main(["report", "--log", str(log), "--layout", "table4", "--output", str(log)])
+    assert raised.value.code == 2 and f"--output={log} is the input {log}" in capsys.readouterr().err
+    assert log.read_text() == before
 
 
 def test_bad_trials_are_refused_naming_the_line(tmp_path):

@@ -19,7 +19,7 @@ PHASES = ["approach", "grasp", "lift"]
 
 def test_env_flags_parse_into_the_env_types_config_as_lerobot_eval_parses_them():
     import lerobot_policy_meat  # noqa: F401  (registers the env types, as register_third_party_plugins does)
-    from lerobot_meat.routing.cli import parse_env_config
+    from lerobot_meat.routing.cli import RoutingInputError, parse_env_config
 
     default = parse_env_config([])
     assert (default.type, default.task) == ("aloha", "AlohaTransferCube-v0")
@@ -35,7 +35,7 @@ def test_env_flags_parse_into_the_env_types_config_as_lerobot_eval_parses_them()
     assert (cfg.type, cfg.task, cfg.cameras, cfg.shadows, cfg.episode_length) == (
         "aloha_fast", "AlohaTransferCube-v0", ["top", "angle"], False, 5
     )  # fmt: skip
-    with pytest.raises(SystemExit, match="env.cameras"):  # the env config's own message, on one line
+    with pytest.raises(RoutingInputError, match="env.cameras"):  # the env config's own message, one line
         parse_env_config(["--env.type=aloha_fast", "--env.cameras=[wrist]"])
 
 
@@ -46,7 +46,8 @@ def test_a_bad_policy_path_is_one_clear_line(kind, tmp_path, capsys):
     if kind == "missing":
         path, expected = tmp_path / "nope" / "pretrained_model", "no such checkpoint directory"
     elif kind == "no_config":
-        path, expected = tmp_path, "has no config.json"
+        path, expected = tmp_path / "empty", "has no config.json"
+        path.mkdir()
     elif kind == "not_meat":
         path, expected = tmp_path / "act", "'act' checkpoint; expected a 'meat' checkpoint"
         from lerobot.configs.types import FeatureType, PolicyFeature
@@ -64,9 +65,8 @@ def test_a_bad_policy_path_is_one_clear_line(kind, tmp_path, capsys):
         expected = f"{weights} cannot be read as safetensors weights"
     else:
         path, expected = "nobody/no-such-model", "cannot load a policy config"
-    with pytest.raises(SystemExit) as raised:
-        main([f"--policy.path={path}", "--source=env", f"--output-dir={tmp_path / 'out'}"])
-    message = str(raised.value)
+    assert main([f"--policy.path={path}", "--source=env", f"--output-dir={tmp_path / 'out'}"]) == 2
+    message = capsys.readouterr().err.strip()
     assert expected in message and "\n" not in message, message
 
 
@@ -187,24 +187,50 @@ def test_gripper_phases_label_every_replayed_frame_of_the_chosen_episodes(checkp
         sources.replay_dataset(loaded, "local/tiny", wide, gripper_phases=True, progress_bar=False)
 
 
-def test_gripper_phases_on_a_state_without_a_gripper_is_one_clear_line(checkpoints, tmp_path):
+def test_gripper_phases_on_a_state_without_a_gripper_is_one_clear_line(checkpoints, tmp_path, capsys):
     from lerobot_meat.routing.cli import main
 
     dataset, meat, _ = checkpoints
-    with pytest.raises(SystemExit) as raised:
-        main(
-            [
-                f"--policy.path={meat}",
-                "--dataset.repo_id=local/phases",
-                f"--dataset.root={dataset}",
-                "--dataset.gripper_phases",
-                f"--output-dir={tmp_path / 'out'}",
-                "--no-progress",
-            ]
-        )
-    message = str(raised.value)
+    flags = [f"--policy.path={meat}", "--dataset.repo_id=local/phases", f"--dataset.root={dataset}",
+             "--dataset.gripper_phases", f"--output-dir={tmp_path / 'out'}", "--no-progress"]  # fmt: skip
+    assert main(flags) == 2
+    message = capsys.readouterr().err.strip()
     assert "'gripper.pos'" in message and "observation.state" in message and "\n" not in message, message
     assert not (tmp_path / "out").exists()  # refused before anything was written
+
+
+@pytest.mark.parametrize("where", ["checkpoint", "inside_checkpoint", "dataset_parent"])
+def test_an_output_dir_that_overlaps_an_input_is_refused_before_anything_runs(
+    checkpoints, tmp_path, capsys, where
+):
+    """The report's folder must not be, contain or lie inside the checkpoint or the dataset it reads."""
+    from lerobot_meat.routing.cli import main
+
+    dataset, meat, _ = checkpoints
+    output_dir = {"checkpoint": meat, "inside_checkpoint": meat / "routing", "dataset_parent": dataset.parent}
+    before = sorted(path.name for path in meat.iterdir())
+    flags = [f"--policy.path={meat}", "--dataset.repo_id=local/phases", f"--dataset.root={dataset}",
+             f"--output-dir={output_dir[where]}", "--no-progress"]  # fmt: skip
+    assert main(flags) == 2
+    message = capsys.readouterr().err.strip()
+    assert f"--output-dir={output_dir[where]}" in message and "the input" in message and "\n" not in message
+    assert sorted(path.name for path in meat.iterdir()) == before
+
+
+def test_ctrl_c_is_one_line_and_exit_130(checkpoints, tmp_path, capsys, monkeypatch):
+    from lerobot_meat.routing import cli, sources
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sources, "replay_dataset", interrupted)
+    dataset, meat, _ = checkpoints
+    flags = [f"--policy.path={meat}", "--dataset.repo_id=local/phases", f"--dataset.root={dataset}",
+             f"--output-dir={tmp_path / 'out'}", "--no-progress"]  # fmt: skip
+    assert cli.main(flags) == 130
+    assert capsys.readouterr().err.strip() == (
+        "lerobot-meat-routing: interrupted; --output-dir may hold part of a report"
+    )
 
 
 @pytest.mark.slow

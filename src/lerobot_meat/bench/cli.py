@@ -158,7 +158,13 @@ def main(argv: list[str] | None = None) -> int:
         check_models_importable(settings)
     except (ValueError, DiffusionUnavailableError) as error:
         parser.error(str(error))
-    run = run_benchmark(settings)
+    if args.output and args.markdown and args.output.resolve() == args.markdown.resolve():
+        parser.error(f"--output and --markdown name one file ({args.output}): one would replace the other")
+    try:
+        run = run_benchmark(settings)
+    except KeyboardInterrupt:
+        print("lerobot-meat-bench: interrupted; nothing was written", file=sys.stderr)
+        return 130
     verdicts = evaluate_targets(run, targets_from_args(args))
     report = markdown_report(run, verdicts)
     print(report)

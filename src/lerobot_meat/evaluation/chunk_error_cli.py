@@ -17,12 +17,15 @@ import sys
 from pathlib import Path
 
 from lerobot_meat.evaluation.chunk_error import ChunkErrors
+from lerobot_meat.outputs import OutputConflictError, check_outside_inputs
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="lerobot-meat-chunk-error",
         description="Held-out L1 error of predicted action chunks by position.",
+        epilog="exit status: 0 when the output is written, 2 for a bad flag, path or an output that is, "
+        "contains or lies inside an input (one line), 130 on Ctrl-C (measure writes nothing then).",
     )
     commands = parser.add_subparsers(dest="command", required=True)
     measure = commands.add_parser("measure", help="measure one checkpoint on a held-out dataset")
@@ -62,15 +65,32 @@ def _parse_models(parser: argparse.ArgumentParser, items: list[str]) -> dict[str
     return models
 
 
-def main(argv: list[str] | None = None) -> None:
+def _check_outside_inputs(parser: argparse.ArgumentParser, output: Path, inputs: list, flag: str) -> None:
+    try:
+        check_outside_inputs(output, inputs, flag)
+    except OutputConflictError as error:
+        parser.error(str(error))
+
+
+def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    try:
+        _run(parser, args)
+    except KeyboardInterrupt:
+        print("lerobot-meat-chunk-error: interrupted; nothing was written", file=sys.stderr)
+        return 130
+    return 0
+
+
+def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     if args.command == "measure":
         from lerobot_meat.evaluation.chunk_error import measure_chunk_errors
         from lerobot_meat.routing.sources import PolicyPathError, load_policy
 
         if not (args.dataset_root / "meta" / "info.json").is_file():
             parser.error(f"--dataset.root={args.dataset_root} holds no LeRobotDataset (no meta/info.json)")
+        _check_outside_inputs(parser, args.output, [args.policy_path, args.dataset_root], "--output")
         try:
             loaded = load_policy(args.policy_path, device=args.device, policy_type=None)
         except PolicyPathError as error:
@@ -92,6 +112,8 @@ def main(argv: list[str] | None = None) -> None:
         to_markdown,
     )
 
+    inputs = [Path(f) for item in args.models for f in item.partition("=")[2].split(",") if f]
+    _check_outside_inputs(parser, args.output_dir, inputs, "--output-dir")
     models = _parse_models(parser, args.models)
     if args.baseline not in models:
         parser.error(f"--baseline={args.baseline} is not one of the models {sorted(models)}")
@@ -114,4 +136,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

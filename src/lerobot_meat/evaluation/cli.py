@@ -11,6 +11,7 @@ from lerobot_meat.evaluation.stage_success import (
     subtask_rates,
     to_markdown,
 )
+from lerobot_meat.outputs import OutputConflictError, check_outside_inputs
 from lerobot_meat.tasks import TASKS
 
 
@@ -41,6 +42,11 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"eval_info file(s) not found: {missing}")
     if args.subtask_log is not None and not args.subtask_log.is_file():
         parser.error(f"--subtask-log: no file {args.subtask_log}")
+    if args.output is not None:
+        try:
+            check_outside_inputs(args.output, [*args.eval_info, args.subtask_log], "--output")
+        except OutputConflictError as error:
+            parser.error(str(error))
     try:
         table = aggregate_runs([max_rewards_from_eval_info(path) for path in args.eval_info], args.task)
         subtasks = subtask_rates(args.subtask_log) if args.subtask_log else None

@@ -50,8 +50,13 @@ def stage_rates(max_rewards, max_stage: int) -> dict[int, float]:
 
 def max_rewards_from_eval_info(path: Path) -> list[float]:
     """Per-episode max rewards of every task in one `eval_info.json`."""
-    info = json.loads(Path(path).read_text())
-    if "per_task" not in info:
+    try:
+        info = json.loads(Path(path).read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise ValueError(
+            f"{path} is not valid JSON ({error}); is it lerobot-eval's eval_info.json?"
+        ) from None
+    if not isinstance(info, dict) or "per_task" not in info:
         raise ValueError(f"{path} has no 'per_task' entry; is it lerobot-eval's eval_info.json?")
     return [reward for task in info["per_task"] for reward in task["metrics"]["max_rewards"]]
 

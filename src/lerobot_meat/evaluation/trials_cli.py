@@ -16,6 +16,7 @@ from lerobot_meat.evaluation.trials import (
     layout_markdown,
     read_trials,
 )
+from lerobot_meat.outputs import OutputConflictError, check_outside_inputs
 from lerobot_meat.tasks import TASKS, get_task
 
 REAL_TASKS = sorted(name for name, spec in TASKS.items() if spec.env_type == "lite6_real")
@@ -61,9 +62,11 @@ def main(argv: list[str] | None = None) -> None:
             return
         if not args.log.is_file():
             parser.error(f"--log {args.log} is not a file")
+        if args.output is not None:
+            check_outside_inputs(args.output, [args.log], "--output")
         trials = read_trials(args.log)
         text = efforts_markdown(trials) if args.layout == "efforts" else layout_markdown(trials, args.layout)
-    except ValueError as error:
+    except (ValueError, OutputConflictError) as error:
         parser.error(str(error))
     print(text)
     if args.output:

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from lerobot_meat.outputs import OutputConflictError, check_outside_inputs
 from lerobot_meat.tasks import TASKS
 
 LABELS = {"aux_loss": "MEAT", "aux_free": "Aux-free", "none": "No balancing"}
@@ -33,6 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="lerobot-meat-routing",
         description="Routing statistics and figures of a MEAT checkpoint (Table 3, Tables 6/7, Figs. 6-10).",
+        epilog="exit status: 0 when the report is written, 2 for a bad flag, checkpoint, dataset or an "
+        "--output-dir that is, contains or lies inside an input (one line), 130 on Ctrl-C.",
     )
     parser.add_argument(
         "--policy.path",
@@ -123,7 +126,7 @@ def _collect(loaded, args):
 
     if args.source == "dataset":
         if args.dataset_root is None and args.dataset_repo_id is None:
-            raise SystemExit("--source=dataset needs --dataset.root and/or --dataset.repo_id")
+            raise RoutingInputError("--source=dataset needs --dataset.root and/or --dataset.repo_id")
         repo_id = args.dataset_repo_id or f"local/{Path(args.dataset_root).name}"
         names = args.phase_names.split(",") if args.phase_names else None
         return sources.replay_dataset(
@@ -180,7 +183,7 @@ def parse_env_config(env_flags: Sequence[str], max_steps: int | None = None) -> 
     The env types that plugins register must be registered first (`register_third_party_plugins`).
 
     Raises:
-        SystemExit: with one line naming the bad flag or field.
+        RoutingInputError: with one line naming the bad flag or field.
     """
     import draccus  # noqa: PLC0415
     from lerobot.envs.configs import EnvConfig  # noqa: PLC0415
@@ -200,10 +203,27 @@ def parse_env_config(env_flags: Sequence[str], max_steps: int | None = None) -> 
         return draccus.parse(config_class=_EnvFlags, args=flags).env
     except draccus.utils.ParsingError as error:
         cause = error.__cause__ or error.__context__
-        raise SystemExit(f"lerobot-meat-routing: bad --env flags {flags}: {cause or error}") from None
+        raise RoutingInputError(f"bad --env flags {flags}: {cause or error}") from None
+
+
+class RoutingInputError(ValueError):
+    """A bad flag, checkpoint or dataset, found before or while reading it: one line, exit status 2."""
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Exit status 0 when the report is written, 2 for a bad flag, path or dataset (one line), 130 on
+    Ctrl-C."""
+    try:
+        return _report(argv)
+    except (RoutingInputError, OutputConflictError) as error:
+        print(f"lerobot-meat-routing: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("lerobot-meat-routing: interrupted; --output-dir may hold part of a report", file=sys.stderr)
+        return 130
+
+
+def _report(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
     unknown = [item for item in extra if not (item.startswith("--env.") and "=" in item)]
@@ -223,6 +243,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"--env.* flags apply to --source=env only, got {' '.join(extra)}")
     args.env_config = parse_env_config(extra, args.max_steps) if args.source == "env" else None
     output_dir = Path(args.output_dir)
+    check_outside_inputs(output_dir, [args.policy_path, args.compare, args.dataset_root], "--output-dir")
     paths = [(args.policy_path, args.label)] + ([(args.compare, args.compare_label)] if args.compare else [])
     models: dict = {}
     source_info: dict = {}
@@ -230,12 +251,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             loaded = sources.load_policy(path, args.device)
         except sources.PolicyPathError as error:
-            raise SystemExit(f"lerobot-meat-routing: --policy.path / --compare: {error}") from None
+            raise RoutingInputError(f"--policy.path / --compare: {error}") from None
         label = _label(loaded, requested, list(models))
         try:
             recorder, source_info = _collect(loaded, args)
         except sources.DatasetFlagError as error:
-            raise SystemExit(f"lerobot-meat-routing: {error}") from None
+            raise RoutingInputError(str(error)) from None
         records = recorder.records()
         model_dir = output_dir / report.slug(label) if args.compare else output_dir
         result = report.write_report(
