@@ -268,3 +268,11 @@ def test_a_misspelt_docs_command_fails(line, refused):
     (command,) = doc_commands(Path("doc.md"), f"```bash\n{line}\n```\n")
     error = command_error(command.argv)
     assert error is not None and refused in error, error
+
+
+@pytest.mark.parametrize("script", sorted(set(SCRIPTS) - set(DRACCUS_FLAGS)))
+def test_every_command_states_its_exit_status_in_its_help(script):
+    """The exit-status rule (README): each lab command's `--help` states its own codes."""
+    parser = importlib.import_module(SCRIPTS[script].partition(":")[0]).build_parser()
+    epilog = " ".join((parser.epilog or "").split())
+    assert "exit status: 0" in epilog and re.search(r"\b2 for (a )?bad", epilog), epilog

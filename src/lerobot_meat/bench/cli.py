@@ -36,6 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="lerobot-meat-bench",
         description="Benchmark MEAT against ACT, a FLOP-matched dense ACT and Diffusion Policy, and the MoE "
         "layer against the dense FFN of equal active FLOPs.",
+        epilog="exit status: 0 when the tables are printed (and written), 2 for a bad flag or a model whose "
+        "extra is missing (one line, before any timing), 130 on Ctrl-C (nothing written).",
     )
     defaults = BenchmarkSettings()
     parser.add_argument("--device", default=defaults.device, help="cpu, cuda or cuda:N")

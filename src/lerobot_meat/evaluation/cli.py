@@ -18,7 +18,10 @@ from lerobot_meat.tasks import TASKS
 def build_parser() -> argparse.ArgumentParser:
     """The command's flags; the docs' commands are parsed with it."""
     parser = argparse.ArgumentParser(
-        prog="lerobot-meat-stages", description="Stage-wise success (Table 1) from eval_info.json files."
+        prog="lerobot-meat-stages",
+        description="Stage-wise success (Table 1) from eval_info.json files.",
+        epilog="exit status: 0 when the table is printed (and written), 2 for a bad flag, a missing or "
+        "malformed file, or an --output that is one of the inputs (one line).",
     )
     parser.add_argument("eval_info", nargs="+", type=Path, help="eval_info.json files, one per run / seed")
     parser.add_argument("--task", required=True, choices=sorted(TASKS))

@@ -34,7 +34,12 @@ def parse_stage(task: str, text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The command's subcommands and flags; the docs' commands are parsed with it."""
-    parser = argparse.ArgumentParser(prog="lerobot-meat-trials", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="lerobot-meat-trials",
+        description=__doc__.split("\n")[0],
+        epilog="exit status: 0 when the trial is logged or the table written, 2 for a bad flag, stage or log "
+        "line, or an --output that is the --log (one line).",
+    )
     commands = parser.add_subparsers(dest="command", required=True)
     add = commands.add_parser("add", help="append one marked trial to the log")
     add.add_argument("--log", type=Path, required=True)
