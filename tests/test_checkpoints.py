@@ -54,3 +54,52 @@ def test_weights_of_other_layers_are_refused_rather_than_loaded_with_random_rout
     edited = copy_with(saved, tmp_path / "wide", dim_feedforward=2 * tiny_config().dim_feedforward)
     with pytest.raises(CheckpointError, match=r"linear1.weight is \[\d+, \d+\] in the file, \[\d+, \d+\]"):
         MEATPolicy.from_pretrained(edited)
+
+
+def write_shards(policy: MEATPolicy, folder: Path) -> list[Path]:
+    """The policy's weights as `model-0000i-of-0000n.safetensors` shards and their index (the layout LeRobot
+    0.7 saves a large policy in)."""
+    from huggingface_hub import save_torch_state_dict
+
+    folder.mkdir(parents=True)
+    save_torch_state_dict(policy.state_dict(), str(folder), max_shard_size="40KB")
+    shards = sorted(folder.glob("model-*-of-*.safetensors"))
+    assert len(shards) > 1 and (folder / "model.safetensors.index.json").is_file()
+    return shards
+
+
+def test_every_shard_is_checked_and_a_broken_one_is_named(tmp_path):
+    from lerobot_meat.checkpoints import check_weights_files
+
+    config = tiny_config(n_experts=4, moe_layers=["encoder", "decoder"])
+    shards = write_shards(MEATPolicy(config), tmp_path / "sharded")
+    check_weights_files(MEATPolicy(config), [str(shard) for shard in shards])  # a sound one passes
+    with pytest.raises(CheckpointError, match=r"\(\d+ shards\) does not match its config: config.json says "):
+        check_weights_files(MEATPolicy(tiny_config(n_experts=3)), [str(shard) for shard in shards])
+    broken = shards[-1]
+    broken.write_bytes(broken.read_bytes()[:100])
+    with pytest.raises(CheckpointError) as error:
+        check_weights_files(MEATPolicy(config), [str(shard) for shard in shards])
+    assert str(error.value).startswith(f"{broken} cannot be read as safetensors weights")
+
+
+def test_a_sharded_save_loads_where_lerobot_saves_shards(tmp_path, monkeypatch):
+    """LeRobot 0.7 saves a policy above `_max_shard_size` in shards and loads them through
+    `_load_checkpoint`, which MEAT's check overrides; 0.4 saves and loads one `model.safetensors` only."""
+    from lerobot.policies.pretrained import PreTrainedPolicy
+
+    policy = MEATPolicy(tiny_config(n_experts=4))
+    if not hasattr(PreTrainedPolicy, "_max_shard_size"):  # LeRobot 0.4
+        policy.save_pretrained(tmp_path / "saved")
+        assert sorted(p.name for p in (tmp_path / "saved").glob("model*")) == ["model.safetensors"]
+        return
+    monkeypatch.setattr(MEATPolicy, "_max_shard_size", "40KB")
+    policy.save_pretrained(tmp_path / "saved")
+    assert (tmp_path / "saved" / "model.safetensors.index.json").is_file()
+    loaded = MEATPolicy.from_pretrained(tmp_path / "saved")
+    for name, value in policy.state_dict().items():
+        assert value.equal(loaded.state_dict()[name]), name
+    shard = sorted((tmp_path / "saved").glob("model-*-of-*.safetensors"))[0]
+    shard.write_bytes(shard.read_bytes()[:100])
+    with pytest.raises(CheckpointError, match="cannot be read as safetensors weights"):
+        MEATPolicy.from_pretrained(tmp_path / "saved")

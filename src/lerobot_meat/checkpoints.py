@@ -5,6 +5,8 @@ another architecture fail with a dump of size mismatches (or, for a different se
 routers, since LeRobot loads non-strictly).
 """
 
+from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from torch import nn
@@ -38,14 +40,23 @@ def _some(keys: list[str], limit: int = 3) -> str:
 
 
 def check_weights_file(model: nn.Module, model_file: str) -> None:
-    """Raise one CheckpointError naming `model_file` when it cannot be read or does not fit `model`.
+    """`check_weights_files` of a checkpoint saved as one file."""
+    check_weights_files(model, [model_file])
+
+
+def check_weights_files(model: nn.Module, files: Sequence[str]) -> None:
+    """Raise one CheckpointError naming the file when a weights file (one, or each shard of a sharded
+    checkpoint) cannot be read, or naming the checkpoint when the weights do not fit `model`.
 
     Without this a truncated file fails deep in safetensors with a message that names no file, and weights
     of another architecture fail with a dump of size mismatches (or, for a different set of layers, load
     with random routers, since LeRobot loads non-strictly). Keys only missing, or only extra, are left to
     LeRobot's warning: an older checkpoint may lack a buffer added since.
     """
-    found = _shapes_in_file(model_file)
+    found: dict[str, tuple[int, ...]] = {}
+    for file in files:
+        found.update(_shapes_in_file(str(file)))
+    model_file = str(files[0]) if len(files) == 1 else f"{Path(files[0]).parent} ({len(files)} shards)"
     expected = {key: tuple(value.shape) for key, value in model.state_dict().items()}
     config = getattr(model, "config", None)
     experts_expected, experts_found = set(_expert_counts(expected)), set(_expert_counts(found))
@@ -73,10 +84,22 @@ def check_weights_file(model: nn.Module, model_file: str) -> None:
 
 
 class CheckedWeights:
-    """Mixed into a LeRobot policy class: `from_pretrained` checks the weights file first (`lerobot-eval`,
-    `lerobot-record`, the policy server and the lab's commands all load through it)."""
+    """Mixed into a LeRobot policy class: `from_pretrained` checks the weights files first (`lerobot-eval`,
+    `lerobot-record`, the policy servers and the lab's commands all load through it).
+
+    LeRobot 0.4 loads through `_load_as_safetensor` (one file); 0.7 through `_load_checkpoint` (one file or
+    the shards of `model.safetensors.index.json`, which 0.7 refuses for a policy that overrides only the
+    single-file hook), and its `_load_as_safetensor` goes on to `_load_checkpoint`: each line checks once.
+    """
 
     @classmethod
     def _load_as_safetensor(cls, model: nn.Module, model_file: str, *args: Any, **kwargs: Any) -> nn.Module:
-        check_weights_file(model, str(model_file))
+        if not hasattr(super(), "_load_checkpoint"):  # LeRobot 0.4: the only loading hook
+            check_weights_file(model, str(model_file))
         return super()._load_as_safetensor(model, model_file, *args, **kwargs)
+
+    @classmethod
+    def _load_checkpoint(cls, model: nn.Module, checkpoint: Any, *args: Any, **kwargs: Any) -> nn.Module:
+        """LeRobot 0.7's loading hook: `checkpoint` is a `SafetensorsCheckpoint` (its `files`)."""
+        check_weights_files(model, [str(file) for file in checkpoint.files])
+        return super()._load_checkpoint(model, checkpoint, *args, **kwargs)
