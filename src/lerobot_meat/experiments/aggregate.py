@@ -255,8 +255,8 @@ def aggregate_results(
     With `success_summary`, Table 2 from each seed's final rewards (at training step `final_step`) and, for
     "checkpoints", its intermediate checkpoints' `checkpoint_rewards`.
     """
-    # routing.report draws with matplotlib; imported here so that reading a plan does not load it.
-    from lerobot_meat.routing.report import TABLE3_COLUMNS
+    # routing draws with matplotlib; imported here so that reading a plan does not load it.
+    from lerobot_meat.routing.tables import TABLE3_COLUMNS
 
     tasks: dict[str, TaskResults] = {}
     for task, models in max_rewards.items():

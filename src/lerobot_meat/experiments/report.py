@@ -62,8 +62,8 @@ def _table2(task: str, results: Results) -> list[str]:
 
 
 def _table3(task: str, results: Results) -> list[str]:
-    # routing.report draws with matplotlib; imported here so that reading a plan does not load it.
-    from lerobot_meat.routing.report import TABLE3_COLUMNS
+    # routing draws with matplotlib; imported here so that reading a plan does not load it.
+    from lerobot_meat.routing.tables import TABLE3_COLUMNS
 
     table3 = results.tasks[task].table3
     if not table3:

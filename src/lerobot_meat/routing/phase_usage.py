@@ -10,6 +10,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from lerobot_meat.reporting import save_figure
 from lerobot_meat.routing.recorder import RoutingRecords
 
 
@@ -65,6 +66,4 @@ def plot_phase_usage(rows: list[dict], n_experts: int, path: Path, label: str = 
     fig.colorbar(image, ax=axes[0].tolist(), label="mean top-K share of tokens", shrink=0.9)
     title = "Expert usage by task phase" + (f" ({label})" if label else "")
     fig.suptitle(f"{title}; uniform routing: {1 / n_experts:.2f} everywhere", fontsize=10, y=1.04)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    return path
+    return save_figure(fig, path, bbox_inches="tight")
