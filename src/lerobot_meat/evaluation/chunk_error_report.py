@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_meat.evaluation.chunk_error import THIRD_NAMES, ChunkErrors, thirds
+from lerobot_meat.reporting import markdown_table, save_figure
 
 BOOTSTRAP_SAMPLES = 4000
 REGIONS = (*THIRD_NAMES, "all")
@@ -177,13 +178,11 @@ def position_bands(
 
 def plot_error_by_position(models: Mapping[str, Sequence[ChunkErrors]], path: Path, title: str = "") -> Path:
     """Held-out L1 error vs chunk position, one line per model with its 95% band (seeds and episodes)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # noqa: PLC0415 - only the figures need matplotlib
 
     _, chunk_size = _check_comparable(models)
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig = Figure(figsize=(7, 4))
+    ax = fig.subplots()
     for name, runs in models.items():
         mean, low, high = position_bands(runs)
         positions = np.arange(chunk_size)
@@ -198,11 +197,7 @@ def plot_error_by_position(models: Mapping[str, Sequence[ChunkErrors]], path: Pa
     )
     ax.legend()
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, Path(path))
 
 
 def plot_decoder_usage(runs: Sequence[ChunkErrors], path: Path, title: str = "") -> Path | None:
@@ -211,14 +206,10 @@ def plot_decoder_usage(runs: Sequence[ChunkErrors], path: Path, title: str = "")
     layers = sorted(runs[0].decoder_usage)
     if not layers:
         return None
-    import matplotlib
+    from matplotlib.figure import Figure  # noqa: PLC0415 - only the figures need matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(
-        len(runs), len(layers), figsize=(4.5 * len(layers), 2.6 * len(runs)), squeeze=False, sharex=True
-    )
+    fig = Figure(figsize=(4.5 * len(layers), 2.6 * len(runs)))
+    axes = fig.subplots(len(runs), len(layers), squeeze=False, sharex=True)
     for index, (row, run) in enumerate(zip(axes, runs, strict=True)):
         for ax, layer in zip(row, layers, strict=True):
             usage = run.decoder_usage[layer]  # (C, N)
@@ -231,56 +222,36 @@ def plot_decoder_usage(runs: Sequence[ChunkErrors], path: Path, title: str = "")
     axes[0][-1].legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8)
     fig.suptitle(title or "Decoder routing by chunk position")
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, Path(path))
 
 
 def to_markdown(rows: Sequence[ModelErrors], differences: Sequence[ErrorDifference]) -> str:
     """The per-model table (mean ± std over seeds per region) and the differences with their intervals."""
-    lines = [
-        "| model | near | middle | distal | all | seeds |",
-        "|---|---|---|---|---|---|",
-    ]
-    for row in rows:
-        cells = [f"{row.mean[r]:.4f} ± {row.std[r]:.4f}" for r in REGIONS]
-        lines.append(f"| {row.model} | " + " | ".join(cells) + f" | {row.n_seeds} |")
-    lines += [
-        "",
-        "Held-out L1 error in normalized action units (mean ± std over training seeds).",
-        "",
-        "| model | reference | region | difference | 95% CI | seeds | episodes |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for d in differences:
-        lines.append(
-            f"| {d.model} | {d.reference} | {d.region} | {d.difference:+.4f} | "
-            f"[{d.ci_low:+.4f}, {d.ci_high:+.4f}] | {d.n_seeds[0]} vs {d.n_seeds[1]} | {d.n_episodes} |"
-        )
-    lines += [
-        "",
-        "Intervals: percentile bootstrap resampling each model's training seeds and the shared held-out "
-        "episodes (paired).",
-    ]
+    per_model = markdown_table(
+        ["model", "near", "middle", "distal", "all", "seeds"],
+        [[row.model, *(f"{row.mean[r]:.4f} ± {row.std[r]:.4f}" for r in REGIONS), str(row.n_seeds)]
+         for row in rows],
+    )  # fmt: skip
+    compared = markdown_table(
+        ["model", "reference", "region", "difference", "95% CI", "seeds", "episodes"],
+        [[d.model, d.reference, d.region, f"{d.difference:+.4f}", f"[{d.ci_low:+.4f}, {d.ci_high:+.4f}]",
+          f"{d.n_seeds[0]} vs {d.n_seeds[1]}", str(d.n_episodes)] for d in differences],
+    )  # fmt: skip
+    text = (
+        f"{per_model}\nHeld-out L1 error in normalized action units (mean ± std over training seeds).\n\n"
+        f"{compared}\nIntervals: percentile bootstrap resampling each model's training seeds and the shared "
+        "held-out episodes (paired).\n"
+    )
     phases = list(dict.fromkeys(p for row in rows for p in row.phase_mean))
     if phases:
-        lines += [
-            "",
-            "| model | " + " | ".join(phases) + " |",
-            "|---|" + "---|" * len(phases),
-        ]
-        for row in rows:
-            cells = [
-                f"{row.phase_mean[p]['all']:.4f} / {row.phase_mean[p]['distal']:.4f}"
-                if p in row.phase_mean
-                else "n/a"
-                for p in phases
-            ]
-            lines.append(f"| {row.model} | " + " | ".join(cells) + " |")
-        lines += ["", "By the phase of the frame the chunk was predicted at: all positions / distal third."]
-    return "\n".join(lines) + "\n"
+        by_phase = markdown_table(
+            ["model", *phases],
+            [[row.model, *(f"{row.phase_mean[p]['all']:.4f} / {row.phase_mean[p]['distal']:.4f}"
+                           if p in row.phase_mean else "n/a" for p in phases)] for row in rows],
+        )  # fmt: skip
+        text += f"\n{by_phase}\nBy the phase of the frame the chunk was predicted at: all positions / "
+        text += "distal third.\n"
+    return text
 
 
 @dataclass

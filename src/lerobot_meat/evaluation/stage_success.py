@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_meat.reporting import markdown_table
 from lerobot_meat.tasks import get_task
 
 
@@ -78,16 +79,14 @@ def aggregate_runs(runs: list[list[float]], task: str) -> StageTable:
 
 
 def to_markdown(table: StageTable, label: str = "model") -> str:
-    names = list(table.columns)
-    header = "| model | " + " | ".join(names) + " |\n|---|" + "---|" * len(names) + "\n"
     cells = [
         f"{column.mean:.1f} ± {column.std:.1f}" if table.n_runs > 1 else f"{column.mean:.1f}"
         for column in table.columns.values()
     ]
     episodes = "+".join(str(n) for n in table.n_episodes)
     return (
-        f"{header}| {label} | " + " | ".join(cells) + " |\n\n"
-        f"Success rate (%) per stage; {table.n_runs} run(s), {episodes} episodes; mean ± std over runs.\n"
+        markdown_table(["model", *table.columns], [[label, *cells]])
+        + f"\nSuccess rate (%) per stage; {table.n_runs} run(s), {episodes} episodes; mean ± std over runs.\n"
     )
 
 
@@ -100,9 +99,8 @@ class SubtaskRates:
     rates: dict[str, float]  # subtask -> share of episodes that completed it (percent)
 
     def to_markdown(self) -> str:
-        header = "| " + " | ".join(self.tasks) + " |\n|" + "---|" * len(self.tasks) + "\n"
-        cells = " | ".join(f"{self.rates[task]:.1f}" for task in self.tasks)
-        return f"{header}| {cells} |\n\nCompletion rate (%) per subtask over {self.n_episodes} episodes.\n"
+        table = markdown_table(self.tasks, [[f"{self.rates[task]:.1f}" for task in self.tasks]])
+        return f"{table}\nCompletion rate (%) per subtask over {self.n_episodes} episodes.\n"
 
 
 def subtask_rates(path: Path) -> SubtaskRates:

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_meat.evaluation.stage_success import StageTable, aggregate_runs
+from lerobot_meat.reporting import markdown_table
 from lerobot_meat.tasks import get_task
 
 MAX_EFFORTS = 4
@@ -128,7 +129,7 @@ def layout_markdown(trials: list[Trial], layout: str) -> str:
     header = ["model"] + [
         f"{get_task(t).name.removeprefix('lite6_')}: {c}" for t in tasks for c in get_task(t).table_columns
     ]
-    lines = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
+    rows = []
     for model in models:
         cells = [model]
         for task in tasks:
@@ -141,16 +142,16 @@ def layout_markdown(trials: list[Trial], layout: str) -> str:
                     cells.append(
                         f"{column.mean:.0f} ± {column.std:.0f}" if table.n_runs > 1 else f"{column.mean:.0f}"
                     )
-        lines.append("| " + " | ".join(cells) + " |")
+        rows.append(cells)
     counts = ", ".join(
         f"{model} {task.removeprefix('lite6_')} {sum(table.n_episodes)}"
         for (model, task), table in sorted(tables.items())
         if task in tasks
     )
-    lines.append(
-        f"\nSuccess rate (%) per stage; trials: {counts}; mean ± std over seeds where there are several."
+    return (
+        markdown_table(header, rows)
+        + f"\nSuccess rate (%) per stage; trials: {counts}; mean ± std over seeds where there are several.\n"
     )
-    return "\n".join(lines) + "\n"
 
 
 def efforts_markdown(trials: list[Trial], task: str = "lite6_chopsticks") -> str:
@@ -160,8 +161,9 @@ def efforts_markdown(trials: list[Trial], task: str = "lite6_chopsticks") -> str
         raise ValueError(f"no trials of {task} with efforts in the log")
     n_objects = max(len(objects) for objects in figures.values())
     header = ["model"] + [f"object {i + 1}: mean efforts (attempted, FAIL)" for i in range(n_objects)]
-    lines = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
+    rows = []
     for model, objects in sorted(figures.items()):
         cells = [f"{e.mean:.2f} ({e.attempted}, {e.failed})" for e in objects]
-        lines.append("| " + " | ".join([model, *cells, *["-"] * (n_objects - len(cells))]) + " |")
-    return "\n".join(lines) + f"\n\nEfforts are capped at {MAX_EFFORTS}; over that an object is a FAIL.\n"
+        rows.append([model, *cells, *["-"] * (n_objects - len(cells))])
+    note = f"\nEfforts are capped at {MAX_EFFORTS}; over that an object is a FAIL.\n"
+    return markdown_table(header, rows) + note
