@@ -2,6 +2,7 @@
 
 import argparse
 import json
+import sys
 from dataclasses import asdict
 from pathlib import Path
 
@@ -21,7 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="lerobot-meat-stages",
         description="Stage-wise success (Table 1) from eval_info.json files.",
         epilog="exit status: 0 when the table is printed (and written), 2 for a bad flag, a missing or "
-        "malformed file, or an --output that is one of the inputs (one line).",
+        "malformed file, or an --output that is one of the inputs (one line), 130 on Ctrl-C.",
     )
     parser.add_argument("eval_info", nargs="+", type=Path, help="eval_info.json files, one per run / seed")
     parser.add_argument("--task", required=True, choices=sorted(TASKS))
@@ -37,7 +38,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> int:
+    try:
+        _table(argv)
+    except KeyboardInterrupt:
+        print("lerobot-meat-stages: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+def _table(argv: list[str] | None) -> None:
     parser = build_parser()
     args = parser.parse_args(argv)
     missing = [str(path) for path in args.eval_info if not path.is_file()]
@@ -67,4 +77,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -6,6 +6,7 @@ lerobot-meat-trials report --log trials.jsonl --layout efforts
 """
 
 import argparse
+import sys
 from pathlib import Path
 
 from lerobot_meat.evaluation.trials import (
@@ -38,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="lerobot-meat-trials",
         description=__doc__.split("\n")[0],
         epilog="exit status: 0 when the trial is logged or the table written, 2 for a bad flag, stage or log "
-        "line, or an --output that is the --log (one line).",
+        "line, or an --output that is the --log (one line), 130 on Ctrl-C.",
     )
     commands = parser.add_subparsers(dest="command", required=True)
     add = commands.add_parser("add", help="append one marked trial to the log")
@@ -55,7 +56,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> int:
+    try:
+        _trials(argv)
+    except KeyboardInterrupt:
+        print("lerobot-meat-trials: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+def _trials(argv: list[str] | None) -> None:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -79,4 +89,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

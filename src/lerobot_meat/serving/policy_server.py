@@ -38,7 +38,11 @@ def main() -> None:
             raise
         print(f"lerobot-meat-policy-server: {LEROBOT_0_7_WAY}", file=sys.stderr)
         raise SystemExit(2) from None
-    policy_server.serve()
+    try:
+        policy_server.serve()
+    except KeyboardInterrupt:  # LeRobot's server runs until it is stopped: Ctrl-C is its normal end
+        print("lerobot-meat-policy-server: stopped", file=sys.stderr)
+        raise SystemExit(130) from None
 
 
 if __name__ == "__main__":
