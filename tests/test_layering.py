@@ -75,6 +75,36 @@ def test_the_policy_core_imports_nothing_else_of_the_package():
                     assert not alias.name.startswith("lerobot_meat."), f"{name}.py imports {alias.name}"
 
 
+def imported_package_modules(path: Path) -> set[str]:
+    """The `lerobot_meat.*` modules a file imports, at any depth (function-level imports included)."""
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("lerobot_meat"):
+            names.add(node.module)
+        elif isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names if alias.name.startswith("lerobot_meat"))
+    return names
+
+
+def test_devices_import_no_evaluation_and_no_task_at_module_level():
+    """Robots and teleoperators are devices: they score nothing (`evaluation`), and a task room (the
+    Chopsticks scene) is imported only where a simulated device is put in that scene."""
+    for room in ("robots", "teleoperators"):
+        for path in sorted((PACKAGE / room).rglob("*.py")):
+            imported = imported_package_modules(path)
+            assert not {m for m in imported if m.startswith("lerobot_meat.evaluation")}, path
+            top_level = {
+                node.module for node in ast.parse(path.read_text()).body if isinstance(node, ast.ImportFrom)
+            }
+            assert not {m for m in top_level if (m or "").startswith("lerobot_meat.chopsticks")}, path
+
+
+def test_no_module_is_over_500_lines():
+    """A module holds one thing; past a few hundred lines it has seams worth splitting along."""
+    sizes = {path: len(path.read_text().splitlines()) for path in PACKAGE.rglob("*.py")}
+    assert {str(path.relative_to(PACKAGE)): n for path, n in sizes.items() if n > 500} == {}
+
+
 def test_plugin_import_and_a_policy_load_no_simulator_and_no_lab_module():
     """Measured against what LeRobot's own modules that the plugin uses load (LeRobot 0.6 imports gymnasium
     in its env configs; that is LeRobot's cost, not the plugin's)."""

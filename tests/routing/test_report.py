@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from lerobot_meat.routing import report
-from lerobot_meat.routing.recorder import LayerAggregate, RoutingRecords
+from lerobot_meat.routing.records import LayerAggregate, RoutingRecords
 
 PHASES = ["approach", "grasp", "lift"]
 
@@ -32,7 +32,7 @@ def synthetic_records(n_episodes=3, n_steps=12, saturate_layer=True, seed=0) -> 
         agg.role_topk, agg.role_top1, agg.role_tokens = {("latent", 0): agg.topk_counts}, {}, {}
         agg.role_top1[("latent", 0)], agg.role_tokens[("latent", 0)] = agg.top1_counts, len(step)
         aggregates[name] = agg
-    from lerobot_meat.routing.recorder import HiddenSample
+    from lerobot_meat.routing.records import HiddenSample
 
     m = 40
     hidden = {

@@ -4,7 +4,7 @@ A plan (YAML or JSON) names tasks, seeds, the observation, the scripted dataset,
 settings and models; every (task, model, seed) is a run with its own directory, and a run whose
 `status.json` says done is never redone, so a plan can be finished across several invocations.
 
-- `plan`: the plan's typed dataclasses (`Plan`, its sections, `Run`), `load_plan` / `parse_plan`.
+- `plan`: the plan (`Plan`, `Run`), `load_plan` / `parse_plan`; `sections`: its sections' typed specs.
 - `decoding`: draccus decoding with strict scalars; `PlanError` names the bad field.
 - `commands`: the `lerobot-meat-scripted` / `lerobot-train` / `lerobot-eval` / `lerobot-meat-routing` lines.
 - `stages`: `Stage`, the one resumable step (skip when complete, clean a partial output, run, verify), and

@@ -21,9 +21,10 @@ from lerobot_meat.experiments.commands import flag_value
 from lerobot_meat.experiments.execute import dry_run, execute_plan
 from lerobot_meat.experiments.executors import Executor, ExecutorError, LocalExecutor
 from lerobot_meat.experiments.flag_fields import check_flag_fields
-from lerobot_meat.experiments.plan import EXECUTOR_TYPES, Plan, PlanError, load_plan, select_runs
+from lerobot_meat.experiments.plan import Plan, PlanError, load_plan, select_runs
 from lerobot_meat.experiments.policy_fields import check_policy_fields
 from lerobot_meat.experiments.report import write_results
+from lerobot_meat.experiments.sections import EXECUTOR_TYPES
 from lerobot_meat.experiments.store import Layout, error_line
 
 PROG = "lerobot-meat-experiment"

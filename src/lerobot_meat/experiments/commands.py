@@ -18,7 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from lerobot_meat.compat import tracking_off_flags
-from lerobot_meat.experiments.plan import OBSERVED_ENV_TYPES, Plan, Run
+from lerobot_meat.experiments.plan import Plan, Run
+from lerobot_meat.experiments.sections import OBSERVED_ENV_TYPES
 from lerobot_meat.experiments.store import Layout
 from lerobot_meat.tasks import TASKS, kitchen_task_set
 

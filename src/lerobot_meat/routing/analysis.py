@@ -4,7 +4,7 @@ import numpy as np
 
 from lerobot_meat.routing.metrics import layer_statistics, model_mean, normalized_features
 from lerobot_meat.routing.phase_usage import phase_name
-from lerobot_meat.routing.recorder import RoutingRecords, short_layer_name
+from lerobot_meat.routing.records import RoutingRecords, short_layer_name
 
 DEFAULT_K = 5
 

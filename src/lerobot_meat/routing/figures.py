@@ -14,7 +14,7 @@ from matplotlib.ticker import MaxNLocator
 from lerobot_meat.reporting import save_figure
 from lerobot_meat.routing.analysis import phase_label
 from lerobot_meat.routing.metrics import pca_projection
-from lerobot_meat.routing.recorder import RoutingRecords, short_layer_name
+from lerobot_meat.routing.records import RoutingRecords, short_layer_name
 
 EXPERT_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f")
 PHASE_COLORS = ("#8dd3c7", "#fdb462", "#bebada", "#fb8072", "#80b1d3", "#b3de69", "#fccde5", "#d9d9d9")

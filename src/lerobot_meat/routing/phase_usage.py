@@ -11,7 +11,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from lerobot_meat.reporting import save_figure
-from lerobot_meat.routing.recorder import RoutingRecords
+from lerobot_meat.routing.records import RoutingRecords
 
 
 def phase_name(names: list[str] | None, phase: int) -> str:

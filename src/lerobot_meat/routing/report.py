@@ -25,7 +25,7 @@ from lerobot_meat.routing.figures import (
     sample_records,
 )
 from lerobot_meat.routing.phase_usage import phase_usage_rows, plot_phase_usage
-from lerobot_meat.routing.recorder import RoutingRecords
+from lerobot_meat.routing.records import RoutingRecords
 from lerobot_meat.routing.tables import (
     layer_rows,
     layers_markdown,

@@ -5,7 +5,7 @@ import numpy as np
 from lerobot_meat.reporting import format_value, markdown_table
 from lerobot_meat.routing.analysis import phase_label
 from lerobot_meat.routing.metrics import LAYER_METRIC_KEYS, dominant_experts
-from lerobot_meat.routing.recorder import RoutingRecords
+from lerobot_meat.routing.records import RoutingRecords
 
 TABLE3_COLUMNS = (
     ("Entropy ↑", "normalized_entropy", "{:.3f}"),

@@ -14,8 +14,8 @@ import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from helpers import DEPLOYMENT_PREFIX, LEROBOT_DEPLOYS_WITH_ROLLOUT, deploy_command, train_command
+from lerobot_meat.chopsticks.scene import ChopsticksLayout, object_state_keys
 from lerobot_meat.robots.lite6.arm import KEYS
-from lerobot_meat.robots.lite6.chopsticks import ChopsticksLayout, object_state_keys
 
 pytestmark = pytest.mark.slow
 BIN = Path(sys.executable).parent

@@ -193,7 +193,7 @@ def test_meat_trains_on_the_recording_and_drives_the_simulated_arm(trained_on_re
 
 
 def test_lerobot_0_4s_async_robot_client_drives_the_simulated_arm_from_a_meat_policy_server(
-    trained_on_recording, tmp_path
+    trained_on_recording, tmp_path, monkeypatch
 ):
     """LeRobot 0.4: `lerobot-meat-policy-server` (LeRobot's own server, MEAT admitted, in a process of its
     own) serves chunks over gRPC on loopback to LeRobot's own robot client on the simulated arm. The client
@@ -206,6 +206,7 @@ def test_lerobot_0_4s_async_robot_client_drives_the_simulated_arm_from_a_meat_po
         result = subprocess.run(server_command, cwd=tmp_path, env=env, capture_output=True, text=True)
         assert result.returncode == 2 and LEROBOT_0_7_WAY in result.stderr, result.stderr[-2000:]
         return
+    monkeypatch.chdir(tmp_path)  # LeRobot's client writes its log file under ./logs
     import draccus
     from lerobot.async_inference.configs import RobotClientConfig
     from lerobot.async_inference.robot_client import RobotClient

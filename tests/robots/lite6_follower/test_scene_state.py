@@ -4,8 +4,8 @@ simulator is real)."""
 import numpy as np
 import pytest
 
+from lerobot_meat.chopsticks.scene import ChopsticksLayout, object_state_keys
 from lerobot_meat.robots.lite6.arm import KEYS
-from lerobot_meat.robots.lite6.chopsticks import ChopsticksLayout, object_state_keys
 from lerobot_meat.robots.lite6_follower import Lite6FollowerConfig
 from lerobot_meat.robots.lite6_follower.lite6_follower import Lite6Follower
 

@@ -11,7 +11,7 @@ from lerobot_meat.robots.lite6.backend import check_backend
 from lerobot_meat.robots.lite6.camera_config import Lite6SimCameraConfig
 from lerobot_meat.robots.lite6.safety import SafetyLimits
 
-# The simulated scenes a follower can be in (`lite6.chopsticks`).
+# The simulated scenes a follower can be in (the task rooms: `lerobot_meat.chopsticks`).
 SCENES = ("chopsticks",)
 
 
@@ -33,7 +33,7 @@ class Lite6FollowerConfig(RobotConfig):
         cameras: LeRobot cameras (`opencv`, `intelrealsense`, ... on the real arm; `lite6_sim` "side" and
             "front" on the simulated one).
         scene: mujoco only: None (the bare table) or "chopsticks" (two rods and a cup, a new layout per
-            episode, Table 4's stages detected; see `lite6.chopsticks_episodes`).
+            episode, Table 4's stages detected; see `lerobot_meat.chopsticks.episodes`).
         scene_seed: The first episode's layout seed; episode k gets `scene_seed + k`.
         episode_time_s: With a scene: the same value as `--dataset.episode_time_s` (the follower keeps
             `lerobot-record`'s episode schedule from it); None: one layout while connected.

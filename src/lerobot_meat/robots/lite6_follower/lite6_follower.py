@@ -17,7 +17,6 @@ from lerobot.utils.decorators import check_if_already_connected, check_if_not_co
 from lerobot_meat.robots.lite6 import arm
 from lerobot_meat.robots.lite6.backend import ArmBackend
 from lerobot_meat.robots.lite6.camera_config import Lite6SimCameraConfig
-from lerobot_meat.robots.lite6.chopsticks import object_state_keys
 from lerobot_meat.robots.lite6.safety import SafetyLimits, parse_action, safe_target
 from lerobot_meat.robots.lite6_follower.config_lite6_follower import Lite6FollowerConfig
 
@@ -72,7 +71,11 @@ class Lite6Follower(Robot):
     @cached_property
     def observation_features(self) -> dict[str, type | tuple]:
         images = {key: (cfg.height, cfg.width, 3) for key, cfg in self.config.cameras.items()}
-        objects = dict.fromkeys(object_state_keys(), float) if self.config.scene_state else {}
+        objects = {}
+        if self.config.scene_state:
+            from lerobot_meat.chopsticks.scene import object_state_keys  # noqa: PLC0415 - the task's room
+
+            objects = dict.fromkeys(object_state_keys(), float)
         return {**arm.features(), **objects, **images}
 
     @cached_property
@@ -104,9 +107,9 @@ class Lite6Follower(Robot):
         if self.config.scene is None:
             self.sim = Lite6Sim(scene=True, image_sizes=sizes)
             return MujocoFollowerBackend(self.sim)
-        from lerobot_meat.robots.lite6 import live_scenes  # noqa: PLC0415
-        from lerobot_meat.robots.lite6.chopsticks import make_sim  # noqa: PLC0415
-        from lerobot_meat.robots.lite6.chopsticks_episodes import ChopsticksEpisodes  # noqa: PLC0415
+        from lerobot_meat.chopsticks import live_scenes  # noqa: PLC0415
+        from lerobot_meat.chopsticks.episodes import ChopsticksEpisodes  # noqa: PLC0415
+        from lerobot_meat.chopsticks.scene import make_sim  # noqa: PLC0415
 
         self.sim, scene = make_sim(image_sizes=sizes)
         cfg = self.config
@@ -185,7 +188,7 @@ class Lite6Follower(Robot):
 
     def _disconnect(self) -> None:
         if self.episodes is not None:
-            from lerobot_meat.robots.lite6 import live_scenes  # noqa: PLC0415
+            from lerobot_meat.chopsticks import live_scenes  # noqa: PLC0415
 
             self.episodes.finish()  # the last episode has no observation after it
             live_scenes.unregister(self.config.scene, self.episodes)

@@ -78,7 +78,7 @@ class Lite6Leader(Teleoperator):
 
             return XArmBackend(self.config.ip, "leader", api_factory=self.api_factory)
         if self.config.script is not None:
-            from lerobot_meat.robots.lite6.chopsticks_leader import (  # noqa: PLC0415 - MuJoCo on use
+            from lerobot_meat.chopsticks.leader import (  # noqa: PLC0415 - MuJoCo on use
                 ScriptedChopsticksBackend,
             )
 

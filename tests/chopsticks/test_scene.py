@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from lerobot_meat.robots.lite6.chopsticks import BOX_AREA, MIN_ROD_GAP, ChopsticksLayout, make_sim
-from lerobot_meat.robots.lite6.chopsticks_rollout import run_scripted
+from lerobot_meat.chopsticks.rollout import run_scripted
+from lerobot_meat.chopsticks.scene import BOX_AREA, MIN_ROD_GAP, ChopsticksLayout, make_sim
 from lerobot_meat.robots.lite6.mjcf import TABLE_HEIGHT
 
 

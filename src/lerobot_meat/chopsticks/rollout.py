@@ -5,26 +5,27 @@ target passes the follower's per-step clip, as on the `lerobot-record` path. Eac
 real-trial log format (`evaluation.trials`), so the Table 4 layout and Fig. 12's efforts print as for the real
 arm:
 
-    python -m lerobot_meat.robots.lite6.chopsticks_rollout --seeds=50 --log=outputs/chopsticks/trials.jsonl
+    lerobot-meat-chopsticks --episodes=50 --log=outputs/chopsticks/trials.jsonl
 """
 
 import argparse
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from lerobot_meat.evaluation.chopsticks_stages import ChopsticksProgress, CupGeometry
-from lerobot_meat.evaluation.trials import Trial, append_trial, efforts_markdown, layout_markdown
-from lerobot_meat.robots.lite6.chopsticks import (
+from lerobot_meat.chopsticks.scene import (
     CUP_HEIGHT,
     CUP_INNER_RADIUS,
     ChopsticksLayout,
     ChopsticksScene,
     make_sim,
 )
-from lerobot_meat.robots.lite6.chopsticks_script import chopsticks_waypoints, trajectory
+from lerobot_meat.chopsticks.script import chopsticks_waypoints, trajectory
+from lerobot_meat.chopsticks.stages import ChopsticksProgress, CupGeometry
+from lerobot_meat.evaluation.trials import Trial, append_trial, efforts_markdown, layout_markdown
 from lerobot_meat.robots.lite6.kinematics import ToolKinematics
 from lerobot_meat.robots.lite6.mjcf import TABLE_HEIGHT
 
@@ -63,25 +64,47 @@ def run_scripted(
     return RolloutResult(seed=seed, stage=tracker.stage, efforts=tracker.final_efforts())
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--seeds", type=int, default=50, help="layouts 0..seeds-1")
-    parser.add_argument("--log", type=Path, default=None, help="append one trial per seed to this JSONL log")
+def build_parser() -> argparse.ArgumentParser:
+    """The command's flags; the docs' commands are parsed with it."""
+    parser = argparse.ArgumentParser(
+        prog="lerobot-meat-chopsticks",
+        description=__doc__.split("\n")[0],
+        epilog="exit status: 0 when every episode ran and the tables printed, 2 for a bad flag (one line), "
+        "130 on Ctrl-C (the trials logged so far stay in --log).",
+    )
+    parser.add_argument("--episodes", type=int, default=50, help="episodes, on layouts 0..episodes-1")
+    parser.add_argument("--log", type=Path, default=None, help="append the trials to this JSONL log")
     parser.add_argument("--model", default="scripted", help="the model name in the table")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
-    if args.seeds < 1:
-        parser.error("--seeds must be at least 1")
-    sim_scene = make_sim()
-    trials = []
-    for seed in tqdm(range(args.seeds), desc="chopsticks"):
-        result = run_scripted(seed, sim_scene=sim_scene)
-        trial = Trial(task=TASK, model=args.model, stage=result.stage, seed=0, efforts=result.efforts)
-        trials.append(trial)
-        if args.log is not None:
-            append_trial(args.log, trial)
+    if args.episodes < 1:
+        parser.error(f"--episodes must be at least 1, got {args.episodes}")
+    try:
+        trials = roll_out(args.episodes, args.log, args.model)
+    except KeyboardInterrupt:
+        print("lerobot-meat-chopsticks: interrupted", file=sys.stderr)
+        return 130
     print(layout_markdown(trials, "table4"))
     print(efforts_markdown(trials, TASK))
+    return 0
+
+
+def roll_out(episodes: int, log: Path | None, model: str) -> list[Trial]:
+    """`episodes` scripted episodes on layouts 0.., each a trial (appended to `log` as it ends)."""
+    sim_scene = make_sim()
+    trials = []
+    for layout in tqdm(range(episodes), desc="chopsticks"):
+        result = run_scripted(layout, sim_scene=sim_scene)
+        trial = Trial(task=TASK, model=model, stage=result.stage, seed=0, efforts=result.efforts)
+        trials.append(trial)
+        if log is not None:
+            append_trial(log, trial)
+    return trials
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

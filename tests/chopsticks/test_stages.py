@@ -4,7 +4,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from lerobot_meat.evaluation.chopsticks_stages import ChopsticksProgress, CupGeometry
+from lerobot_meat.chopsticks.stages import ChopsticksProgress, CupGeometry
 from lerobot_meat.evaluation.trials import MAX_EFFORTS
 
 TABLE = 0.75

@@ -6,11 +6,11 @@ import json
 import numpy as np
 import pytest
 
-from lerobot_meat.robots.lite6 import live_scenes
+from lerobot_meat.chopsticks import live_scenes
+from lerobot_meat.chopsticks.episodes import ChopsticksEpisodes
+from lerobot_meat.chopsticks.leader import ScriptedChopsticksBackend
+from lerobot_meat.chopsticks.scene import ChopsticksLayout, make_sim
 from lerobot_meat.robots.lite6.arm import HOME
-from lerobot_meat.robots.lite6.chopsticks import ChopsticksLayout, make_sim
-from lerobot_meat.robots.lite6.chopsticks_episodes import ChopsticksEpisodes
-from lerobot_meat.robots.lite6.chopsticks_leader import ScriptedChopsticksBackend
 from lerobot_meat.robots.lite6_follower import Lite6FollowerConfig
 from lerobot_meat.teleoperators.lite6_leader import Lite6LeaderConfig
 

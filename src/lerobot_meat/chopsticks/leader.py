@@ -1,4 +1,4 @@
-"""A scripted leader: the Chopsticks demonstrator (`chopsticks_script`) on the follower's live scene.
+"""A scripted leader: the Chopsticks demonstrator (`chopsticks.script`) on the follower's live scene.
 
 It has no arm of its own. At each new episode of the follower (`ChopsticksEpisodes.episode` changed) it plans
 the demonstration from the scene's state (where the rods lie) and then plays the plan by the follower's
@@ -9,10 +9,10 @@ the plan it holds the last row (home, gripper open), through a reset period too.
 
 import numpy as np
 
-from lerobot_meat.robots.lite6 import live_scenes
+from lerobot_meat.chopsticks import live_scenes
+from lerobot_meat.chopsticks.script import chopsticks_waypoints, trajectory
 from lerobot_meat.robots.lite6.arm import HOME, JOINTS
 from lerobot_meat.robots.lite6.backend import ArmBackend
-from lerobot_meat.robots.lite6.chopsticks_script import chopsticks_waypoints, trajectory
 from lerobot_meat.robots.lite6.kinematics import ToolKinematics
 
 

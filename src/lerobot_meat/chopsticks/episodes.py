@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_meat.evaluation.chopsticks_stages import ChopsticksProgress, CupGeometry
+from lerobot_meat.chopsticks.scene import CUP_HEIGHT, CUP_INNER_RADIUS, ChopsticksLayout, SceneState
+from lerobot_meat.chopsticks.stages import ChopsticksProgress, CupGeometry
 from lerobot_meat.evaluation.trials import Trial, append_trial
 from lerobot_meat.robots.lite6.arm import HOME
-from lerobot_meat.robots.lite6.chopsticks import CUP_HEIGHT, CUP_INNER_RADIUS, ChopsticksLayout, SceneState
 from lerobot_meat.robots.lite6.mjcf import TABLE_HEIGHT
 
 logger = logging.getLogger(__name__)

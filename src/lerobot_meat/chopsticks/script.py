@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lerobot_meat.chopsticks.scene import CUP_HEIGHT, ROD_HALF_LENGTH, SceneState
 from lerobot_meat.robots.lite6.arm import HOME
-from lerobot_meat.robots.lite6.chopsticks import CUP_HEIGHT, ROD_HALF_LENGTH, SceneState
 from lerobot_meat.robots.lite6.kinematics import Pose, ToolKinematics, slerp
 from lerobot_meat.robots.lite6.mjcf import TABLE_HEIGHT
 
