@@ -16,7 +16,7 @@ import numpy as np
 from lerobot_meat.datasets.convert import ConvertOptions
 from lerobot_meat.datasets.convert.convert import convert
 from lerobot_meat.datasets.convert.robomimic import Demo, RobomimicHdf5, rollout_demo, write_file
-from lerobot_meat.envs.configs import RobomimicEnv
+from lerobot_meat.envs.configs import RobomimicEnvConfig
 from lerobot_meat.tasks import task_for_gym_id
 
 TASKS = ("ToolHang", "TwoArmTransport")
@@ -25,8 +25,8 @@ OBSERVATIONS = [([], None), (["agentview"], (84, 84)), (["agentview"], (480, 640
 
 def env_times(task: str, cameras: list[str], size: tuple[int, int] | None, steps: int) -> dict:
     height, width = size or (480, 640)
-    config = RobomimicEnv(task=task, cameras=cameras, observation_height=height, observation_width=width,
-                          environment_state=not cameras)  # fmt: skip
+    config = RobomimicEnvConfig(task=task, cameras=cameras, observation_height=height,
+                                observation_width=width, environment_state=not cameras)  # fmt: skip
     env = gym.make(config.gym_id, disable_env_checker=True, **config.gym_kwargs)
     start = time.perf_counter()
     env.reset(seed=0)

@@ -78,5 +78,5 @@ def test_lerobot_discovers_the_plugin_in_a_fresh_interpreter():
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.split() == [
         "lerobot_meat.configuration_meat", "MEATConfig", "MEATPolicy",
-        "lerobot_meat.envs.configs", "AlohaFastEnv",
+        "lerobot_meat.envs.configs", "AlohaFastEnvConfig",
     ]  # fmt: skip

@@ -29,7 +29,7 @@ if "gymnasium" in sys.modules:
 
 # Lab names re-exported lazily: name -> the module that defines it.
 _LAZY_NAMES = {
-    "AlohaFastEnv": "lerobot_meat.envs.configs",
+    "AlohaFastEnvConfig": "lerobot_meat.envs.configs",
     "ObservationSpec": "lerobot_meat.observation",
     "TASKS": "lerobot_meat.tasks",
     "TaskSpec": "lerobot_meat.tasks",
@@ -47,7 +47,7 @@ def __dir__() -> list[str]:
 
 
 __all__ = [
-    "AlohaFastEnv",
+    "AlohaFastEnvConfig",
     "CheckpointError",
     "FeedForward",
     "MEATConfig",

@@ -15,7 +15,7 @@ Items 1-8 arrived with LeRobot 0.5 / 0.6 and hold on 0.7; items 9-14 are new in 
    0.6): a worker re-creates the env config from its class, so the gym ids register when a config's
    `gym_id` is read (`envs.configs`), not only when the simulator module is imported. The 0.6 env check
    also reads `task` and `task_description` from every env, and a missing attribute kills an async worker:
-   `FastAlohaEnv` has both.
+   `AlohaFastEnv` has both.
 4. On 0.6, `lerobot.envs.configs` imports gymnasium and `lerobot.policies` imports every policy it ships
    (Diffusion Policy included): the plugin's import-cost tests measure against what LeRobot's own modules
    load, so that LeRobot's imports are not counted as ours.

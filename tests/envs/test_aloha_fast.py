@@ -11,7 +11,7 @@ from lerobot.envs.factory import make_env
 
 from helpers import env_observation
 from lerobot_meat.compat import only_vector_env
-from lerobot_meat.envs.configs import AlohaFastEnv, register_gym_envs
+from lerobot_meat.envs.configs import AlohaFastEnvConfig, register_gym_envs
 from lerobot_meat.tasks import TASKS
 
 register_gym_envs()  # lazy entry points: gym.make imports the simulator module
@@ -51,7 +51,9 @@ def test_renders_only_the_requested_cameras_at_the_requested_size():
 
 
 def test_lerobots_env_factory_makes_it_from_its_config():
-    env_cfg = AlohaFastEnv(task="AlohaTransferCube-v0", cameras=[], environment_state=True, episode_length=3)
+    env_cfg = AlohaFastEnvConfig(
+        task="AlohaTransferCube-v0", cameras=[], environment_state=True, episode_length=3
+    )
     vec = only_vector_env(make_env(env_cfg))
     observation, _ = vec.reset(seed=[0])
     assert env_observation(observation, env_cfg, "environment_state").shape == (1, 7)
@@ -72,7 +74,7 @@ def test_a_missing_simulator_is_one_error_that_names_the_extra():
 def test_async_forkserver_workers_make_the_env_from_its_config_alone():
     """LeRobot 0.6's lerobot-eval makes envs in forkserver workers, which import nothing beforehand: the
     config (pickled with the env factory) must register its gym id there by itself."""
-    cfg = AlohaFastEnv(task="AlohaInsertion-v0", cameras=[], environment_state=True, episode_length=3)
+    cfg = AlohaFastEnvConfig(task="AlohaInsertion-v0", cameras=[], environment_state=True, episode_length=3)
 
     def make_one():
         return gym.make(cfg.gym_id, disable_env_checker=True, **cfg.gym_kwargs)

@@ -9,19 +9,19 @@ import gymnasium as gym
 import pytest
 
 from lerobot_meat.envs import configs
-from lerobot_meat.envs.configs import AlohaFastEnv, register_gym_envs
+from lerobot_meat.envs.configs import AlohaFastEnvConfig, register_gym_envs
 from lerobot_meat.tasks import TASKS
 
 
 def test_rate_and_episode_length_come_from_the_task():
-    cube = AlohaFastEnv()
+    cube = AlohaFastEnvConfig()
     assert (cube.task, cube.fps, cube.episode_length) == ("AlohaTransferCube-v0", 50, 400)
-    insertion = AlohaFastEnv(task="AlohaInsertion-v0", episode_length=30)
+    insertion = AlohaFastEnvConfig(task="AlohaInsertion-v0", episode_length=30)
     assert (insertion.fps, insertion.episode_length) == (TASKS["insertion"].fps, 30)
 
 
 def test_env_config_maps_features_like_lerobots_aloha():
-    cfg = AlohaFastEnv(task="AlohaTransferCube-v0", cameras=["top", "angle"], environment_state=True)
+    cfg = AlohaFastEnvConfig(task="AlohaTransferCube-v0", cameras=["top", "angle"], environment_state=True)
     assert cfg.type == "aloha_fast" and cfg.gym_id == "lerobot_meat/AlohaTransferCube-v0"
     assert cfg.features_map["pixels/top"] == "observation.images.top"
     assert cfg.features_map["agent_pos"] == "observation.state"
@@ -39,7 +39,7 @@ def test_env_config_maps_features_like_lerobots_aloha():
 )  # fmt: skip
 def test_bad_env_config_is_rejected(overrides, field_name):
     with pytest.raises(ValueError, match=field_name):
-        AlohaFastEnv(**overrides)
+        AlohaFastEnvConfig(**overrides)
 
 
 def test_registration_is_lazy_and_skips_tasks_of_other_env_types(monkeypatch):

@@ -4,7 +4,7 @@ import gymnasium as gym
 import numpy as np
 from lerobot.envs.configs import EnvConfig
 
-from lerobot_meat.envs.configs import AlohaFastEnv, FrankaKitchenEnvConfig, register_gym_envs
+from lerobot_meat.envs.configs import AlohaFastEnvConfig, FrankaKitchenEnvConfig, register_gym_envs
 from lerobot_meat.envs.frames import VIDEO_FRAME
 from lerobot_meat.tasks import TASKS, kitchen_instruction
 
@@ -40,9 +40,9 @@ def test_an_env_with_a_camera_is_left_as_it_is():
 
 def test_sim_settings_carry_the_instruction_and_the_frame_flag():
     if not hasattr(EnvConfig, "sim_settings"):  # LeRobot 0.4 makes envs from gym_id and gym_kwargs: no frame
-        assert "frame_in_observation" not in AlohaFastEnv(task="AlohaTransferCube-v0").gym_kwargs
+        assert "frame_in_observation" not in AlohaFastEnvConfig(task="AlohaTransferCube-v0").gym_kwargs
         return
-    aloha = AlohaFastEnv(task="AlohaTransferCube-v0").sim_settings()["kwargs"]
+    aloha = AlohaFastEnvConfig(task="AlohaTransferCube-v0").sim_settings()["kwargs"]
     assert aloha["instruction"] == TASKS["transfer_cube"].instruction
     assert aloha["gym_kwargs"]["frame_in_observation"] is True
     kitchen = FrankaKitchenEnvConfig(tasks_to_complete=["microwave", "kettle"]).sim_settings()["kwargs"]

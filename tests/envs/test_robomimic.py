@@ -12,27 +12,27 @@ from lerobot.envs.factory import make_env
 
 from helpers import env_observation
 from lerobot_meat.compat import only_vector_env
-from lerobot_meat.envs.configs import RobomimicEnv
+from lerobot_meat.envs.configs import RobomimicEnvConfig
 from lerobot_meat.tasks import TASKS, task_for_gym_id
 
 SIZE = 32
 
 
 def make(task: str, **overrides) -> gym.Env:
-    cfg = RobomimicEnv(task=task, observation_height=SIZE, observation_width=SIZE, visualization_height=SIZE,
-                       visualization_width=SIZE, **overrides)  # fmt: skip
+    cfg = RobomimicEnvConfig(task=task, observation_height=SIZE, observation_width=SIZE,
+                             visualization_height=SIZE, visualization_width=SIZE, **overrides)  # fmt: skip
     return gym.make(cfg.gym_id, disable_env_checker=True, **cfg.gym_kwargs)
 
 
 def test_defaults_are_the_papers_without_rendering():
-    tool_hang, transport = RobomimicEnv(), RobomimicEnv(task="TwoArmTransport")
+    tool_hang, transport = RobomimicEnvConfig(), RobomimicEnvConfig(task="TwoArmTransport")
     assert (tool_hang.task, tool_hang.cameras, tool_hang.fps) == ("ToolHang", ["agentview"], 20)
     assert (tool_hang.episode_length, transport.episode_length) == (700, 600)  # the paper's Table 9
     assert tool_hang.features["pixels/agentview"].shape == (480, 640, 3)
     assert tool_hang.features["agent_pos"].shape == (9,) and tool_hang.features["action"].shape == (7,)
     assert transport.features["agent_pos"].shape == (18,) and transport.features["action"].shape == (14,)
     assert tool_hang.features_map["pixels/agentview"] == "observation.images.agentview"
-    assert RobomimicEnv(environment_state=True).features["environment_state"].shape == (44,)
+    assert RobomimicEnvConfig(environment_state=True).features["environment_state"].shape == (44,)
 
 
 @pytest.mark.parametrize(
@@ -50,7 +50,7 @@ def test_defaults_are_the_papers_without_rendering():
 )
 def test_bad_settings_name_the_field(overrides, message):
     with pytest.raises(ValueError, match=message):
-        RobomimicEnv(**overrides)
+        RobomimicEnvConfig(**overrides)
 
 
 @pytest.mark.parametrize("task", ["ToolHang", "TwoArmTransport"])
@@ -110,7 +110,7 @@ def test_success_is_the_tasks_own_check_and_ends_the_episode(monkeypatch):
 
 
 def test_lerobots_env_factory_makes_it_from_its_config():
-    env_cfg = RobomimicEnv(task="Lift", cameras=[], environment_state=True, episode_length=2)
+    env_cfg = RobomimicEnvConfig(task="Lift", cameras=[], environment_state=True, episode_length=2)
     vec = only_vector_env(make_env(env_cfg))
     try:
         observation, _ = vec.reset(seed=[0])

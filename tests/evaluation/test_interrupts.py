@@ -4,8 +4,7 @@ import json
 
 import pytest
 
-from lerobot_meat.evaluation import cli as stages_cli
-from lerobot_meat.evaluation import trials_cli
+from lerobot_meat.evaluation import stages_cli, trials_cli
 
 
 def interrupted(*args, **kwargs):

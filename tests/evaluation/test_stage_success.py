@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from lerobot_meat.evaluation.cli import main
 from lerobot_meat.evaluation.stage_success import aggregate_runs, max_rewards_from_eval_info, stage_rates
+from lerobot_meat.evaluation.stages_cli import main
 
 
 def write_eval_info(path, max_rewards):

@@ -115,7 +115,7 @@ def test_a_misspelt_meat_type_named_by_flop_match_says_its_type(plan_dict):
         (
             lambda plan: plan["eval"].update(env_flags={"visualisation_height": 240}),
             r"plan field 'eval.env_flags.visualisation_height' \(--env.visualisation_height=240\): "
-            r"AlohaFastEnv \(--env.type=aloha_fast\) has no field 'visualisation_height'; did you mean "
+            r"AlohaFastEnvConfig \(--env.type=aloha_fast\) has no field 'visualisation_height'; did you mean "
             r"'visualization_height'\?",
         ),
         (

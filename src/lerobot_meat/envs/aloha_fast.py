@@ -62,7 +62,7 @@ _TASK_CLASSES = {"transfer_cube": (_TransferCube, "bimanual_viperx_transfer_cube
                  "insertion": (_Insertion, "bimanual_viperx_insertion.xml")}  # fmt: skip
 
 
-class FastAlohaEnv(AlohaEnv):
+class AlohaFastEnv(AlohaEnv):
     """gym-aloha's `AlohaEnv` (same reset seeding, actions, rewards and success) with selective rendering."""
 
     def __init__(

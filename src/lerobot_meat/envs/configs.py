@@ -27,9 +27,9 @@ GYM_ENTRY_POINT = "lerobot_meat.envs.frames:make_lab_env"
 # env type -> the simulator class gymnasium imports when one of its envs is made. A new env is one entry here,
 # one config class below and one simulator module.
 ENTRY_POINTS = {
-    "aloha_fast": "lerobot_meat.envs.aloha_fast:FastAlohaEnv",
+    "aloha_fast": "lerobot_meat.envs.aloha_fast:AlohaFastEnv",
     "franka_kitchen": "lerobot_meat.envs.franka_kitchen:FrankaKitchenEnv",
-    "robomimic": "lerobot_meat.envs.robomimic:RobomimicGymEnv",
+    "robomimic": "lerobot_meat.envs.robomimic:RobomimicEnv",
 }
 
 
@@ -129,8 +129,8 @@ class LabEnvConfig:
 
 @EnvConfig.register_subclass("aloha_fast")
 @dataclass
-class AlohaFastEnv(LabEnvConfig, EnvConfig):
-    """LeRobot env config of `FastAlohaEnv`: gym-aloha's tasks, rendering only the cameras a policy uses.
+class AlohaFastEnvConfig(LabEnvConfig, EnvConfig):
+    """LeRobot env config of `AlohaFastEnv`: gym-aloha's tasks, rendering only the cameras a policy uses.
 
     Args:
         task: A registered ALOHA gym id ("AlohaTransferCube-v0" or "AlohaInsertion-v0").
@@ -245,7 +245,7 @@ class FrankaKitchenEnvConfig(LabEnvConfig, EnvConfig):
 
 @EnvConfig.register_subclass("robomimic")
 @dataclass
-class RobomimicEnv(LabEnvConfig, EnvConfig):
+class RobomimicEnvConfig(LabEnvConfig, EnvConfig):
     """LeRobot env config of RoboMimic's robosuite tasks (`lerobot_meat.envs.robomimic`).
 
     Args:

@@ -138,7 +138,7 @@ def render(env, camera: str, height: int, width: int) -> np.ndarray:
     return np.ascontiguousarray(frame[::-1])
 
 
-class RobomimicGymEnv(gym.Env):
+class RobomimicEnv(gym.Env):
     """A RoboMimic task as a gymnasium env (see the module docstring for the observation layout)."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}

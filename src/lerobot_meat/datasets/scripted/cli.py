@@ -6,8 +6,8 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from lerobot_meat.datasets.scripted.policies import SCRIPTS
-from lerobot_meat.datasets.scripted.recorder import RecordingConfig, record_scripted_dataset
+from lerobot_meat.datasets.scripted.aloha import SCRIPTS
+from lerobot_meat.datasets.scripted.aloha_recorder import RecordingConfig, record_scripted_dataset
 from lerobot_meat.observation import ObservationSpec
 from lerobot_meat.tasks import ALOHA_CAMERAS, KITCHEN_CAMERAS, kitchen_task_set
 

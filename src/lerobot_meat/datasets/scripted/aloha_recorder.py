@@ -1,7 +1,7 @@
 """Record scripted ALOHA demonstrations as a LeRobotDataset.
 
 Each episode: the task's scripted policy runs in the end-effector simulation (`policies`), and its joint
-trajectory is replayed in the joint-space task (`envs.aloha_fast.FastAlohaEnv`, gym-aloha's own physics and
+trajectory is replayed in the joint-space task (`envs.aloha_fast.AlohaFastEnv`, gym-aloha's own physics and
 rewards) reset with the same seed; the replay's observations are what gets recorded. Per frame the dataset
 holds what the `ObservationSpec` asks for (cameras, `observation.state`, optionally
 `observation.environment_state`), `action`, the reward stage reached so far (`reward_stage`) and the
@@ -19,10 +19,11 @@ import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from tqdm import tqdm
 
+from lerobot_meat.datasets.scripted.aloha import SCRIPTS
+from lerobot_meat.datasets.scripted.aloha_episode import run_scripted_episode
 from lerobot_meat.datasets.scripted.options import check_recording_options
-from lerobot_meat.datasets.scripted.policies import SCRIPTS, run_scripted_episode
 from lerobot_meat.datasets.writing import writing_dataset
-from lerobot_meat.envs.aloha_fast import FastAlohaEnv
+from lerobot_meat.envs.aloha_fast import AlohaFastEnv
 from lerobot_meat.extras import missing_extra
 from lerobot_meat.observation import ENV_STATE_KEY, IMAGE_KEY_PREFIX, STATE_KEY, ObservationSpec
 from lerobot_meat.tasks import TaskSpec, get_task
@@ -90,7 +91,7 @@ def record_scripted_dataset(cfg: RecordingConfig) -> dict:
     `<root>/scripted_summary.json`."""
     phase_names = list(cfg.spec.phase_names)
     observation = cfg.observation
-    env = FastAlohaEnv(
+    env = AlohaFastEnv(
         cfg.task,
         cameras=tuple(observation.cameras),
         observation_height=observation.image_height,
@@ -146,7 +147,7 @@ def record_scripted_dataset(cfg: RecordingConfig) -> dict:
     return summary
 
 
-def _replay_into(dataset: LeRobotDataset, env: FastAlohaEnv, scripted, phase_names, cfg) -> int:
+def _replay_into(dataset: LeRobotDataset, env: AlohaFastEnv, scripted, phase_names, cfg) -> int:
     """Replay a scripted joint trajectory in the joint-space env, adding one frame per step."""
     observation, _ = env.reset(seed=scripted.seed)
     stage = 0

@@ -1,5 +1,5 @@
-"""`lerobot_meat.datasets.scripted.recorder`: recorded datasets load with phase labels and cameras at a chosen
-size, an existing root is refused unless overwritten (by `RecordingConfig` and so by the CLI), and an
+"""`lerobot_meat.datasets.scripted.aloha_recorder`: recorded datasets load with phase labels and cameras at a
+chosen size, an existing root is refused unless overwritten (by `RecordingConfig` and so by the CLI), and an
 interrupted recording leaves no dataset."""
 
 import json
@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-import lerobot_meat.datasets.scripted.recorder as recorder
+import lerobot_meat.datasets.scripted.aloha_recorder as recorder
 from lerobot_meat.datasets.scripted import cli
-from lerobot_meat.datasets.scripted.policies import TransferCubeScript
-from lerobot_meat.datasets.scripted.recorder import RecordingConfig, record_scripted_dataset
+from lerobot_meat.datasets.scripted.aloha import TransferCubeScript
+from lerobot_meat.datasets.scripted.aloha_recorder import RecordingConfig, record_scripted_dataset
 from lerobot_meat.observation import ObservationSpec
 from lerobot_meat.tasks import TASKS
 

@@ -1,17 +1,18 @@
-"""`lerobot_meat.datasets.scripted.policies`: the scripted ALOHA policies succeed and their joint trajectories
-replay exactly, their phases come in order, and the episode length is configurable."""
+"""`lerobot_meat.datasets.scripted.aloha` and `aloha_episode`: the scripted ALOHA policies succeed and their
+joint trajectories replay exactly, their phases come in order, and the episode length is configurable."""
 
 import numpy as np
 import pytest
 
-from lerobot_meat.datasets.scripted.policies import TransferCubeScript, run_scripted_episode
-from lerobot_meat.envs.aloha_fast import FastAlohaEnv
+from lerobot_meat.datasets.scripted.aloha import TransferCubeScript
+from lerobot_meat.datasets.scripted.aloha_episode import run_scripted_episode
+from lerobot_meat.envs.aloha_fast import AlohaFastEnv
 from lerobot_meat.tasks import TASKS
 
 
 def replay_rewards(task: str, episode) -> np.ndarray:
     """Replay a scripted joint trajectory in gym-aloha's joint-space task (no cameras: physics only)."""
-    env = FastAlohaEnv(task, cameras=(), environment_state=True)
+    env = AlohaFastEnv(task, cameras=(), environment_state=True)
     env.reset(seed=episode.seed)
     return np.array([env.step(action)[1] for action in episode.joint_actions])
 
