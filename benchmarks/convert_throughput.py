@@ -1,6 +1,6 @@
 """Frames per second of `lerobot-meat-convert aloha-hdf5`, without and with a camera, plain and JPEG, and
 with read-ahead workers. Synthetic episodes (smooth 480x640 images with a little noise) written by the
-layout's own writer into a temporary folder:
+format's own writer into a temporary folder:
 
     HF_HUB_OFFLINE=1 .venv/bin/python benchmarks/convert_throughput.py --episodes 5 --length 200
 """
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_meat.datasets.convert import get_layout
+from lerobot_meat.datasets.convert import get_source_format
 from lerobot_meat.datasets.convert.aloha_hdf5 import write_episode
 from lerobot_meat.datasets.convert.convert import convert
 
@@ -48,7 +48,9 @@ def main() -> None:
             if not source.exists():
                 write_source(source, args.episodes, args.length, cameras, compress)
             out = Path(tmp) / f"out_{index}"
-            summary = convert(get_layout("aloha-hdf5"), source, out, num_workers=workers, progress=False)
+            summary = convert(
+                get_source_format("aloha-hdf5"), source, out, num_workers=workers, progress=False
+            )
             rows.append(
                 {
                     "case": label,

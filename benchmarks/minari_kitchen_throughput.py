@@ -18,7 +18,7 @@ import minari
 import numpy as np
 from minari.data_collector.episode_buffer import EpisodeBuffer
 
-from lerobot_meat.datasets.convert import ConvertOptions, get_layout
+from lerobot_meat.datasets.convert import ConvertOptions, get_source_format
 from lerobot_meat.datasets.convert.convert import convert
 from lerobot_meat.tasks import KITCHEN_COMPLETE_TASKS
 
@@ -74,7 +74,7 @@ def main() -> None:
                 cameras=cameras, image_size=size, max_episodes=args.camera_episodes if cameras else None
             )
             out = Path(tmp) / f"out_{index}"
-            summary = convert(get_layout("minari"), Path("D4RL/kitchen/random-v2"), out, options,
+            summary = convert(get_source_format("minari"), Path("D4RL/kitchen/random-v2"), out, options,
                               num_workers=workers, progress=False)  # fmt: skip
             rows.append(
                 {

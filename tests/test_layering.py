@@ -176,21 +176,21 @@ def test_a_checkpoint_saved_before_the_split_into_subpackages_loads_with_the_sam
     assert any(moe.expert_bias.abs().sum() > 0 for moe in policy.moe_modules())  # the buffers were loaded
 
 
-def test_listing_the_converters_layouts_loads_no_simulator():
-    """`lerobot-meat-convert --help` imports every layout; the robomimic one imports robosuite only to
-    re-render. Measured against LeRobot's own modules that the layouts use, as above."""
+def test_listing_the_converters_formats_loads_no_simulator():
+    """`lerobot-meat-convert --help` imports every format; the robomimic one imports robosuite only to
+    re-render. Measured against LeRobot's own modules that the formats use, as above."""
     loaded = run_python(
         """
         import json, sys
         import lerobot.datasets.lerobot_dataset, lerobot.envs.configs
         baseline = set(sys.modules)
-        from lerobot_meat.datasets.convert import layouts
-        assert "robomimic" in layouts()
+        from lerobot_meat.datasets.convert import source_formats
+        assert "robomimic" in source_formats()
         print(json.dumps(sorted(set(sys.modules) - baseline)))
         """
     )
     simulators = [name for name in loaded if name.split(".")[0] in SIMULATORS]
-    assert not simulators, f"listing the layouts loaded {simulators}"
+    assert not simulators, f"listing the formats loaded {simulators}"
 
 
 def test_the_experiment_cli_and_the_ray_executor_module_load_no_ray():

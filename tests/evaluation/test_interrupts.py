@@ -22,6 +22,6 @@ def test_ctrl_c_is_one_line_and_exit_130(command, tmp_path, monkeypatch, capsys)
         log = tmp_path / "trials.jsonl"
         log.write_text("")
         monkeypatch.setattr(trials_cli, "read_trials", interrupted)
-        code = trials_cli.main(["report", "--log", str(log), "--layout", "table4"])
+        code = trials_cli.main(["report", "--log", str(log), "--table", "table4"])
     assert code == 130
     assert capsys.readouterr().err == f"lerobot-meat-{command}: interrupted\n"

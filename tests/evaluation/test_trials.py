@@ -1,4 +1,4 @@
-"""Real-trial bookkeeping on hand-written trials: the Table 4 / 5 layouts and Fig. 12's efforts."""
+"""Real-trial bookkeeping on hand-written trials: the Table 4 / 5 tables and Fig. 12's efforts."""
 
 import pytest
 
@@ -7,9 +7,9 @@ from lerobot_meat.evaluation.trials import (
     append_trial,
     efforts,
     efforts_markdown,
-    layout_markdown,
     read_trials,
     stage_tables,
+    table_markdown,
 )
 from lerobot_meat.evaluation.trials_cli import main
 
@@ -34,7 +34,7 @@ def test_stage_rates_count_every_trial_that_reached_a_stage():
         "2nd Lift": 50.0,
         "2nd Put": 25.0,
     }
-    markdown = layout_markdown(trials, "table4")
+    markdown = table_markdown(trials, "table4")
     assert "| MEAT | 100 | 75 | 75 | 50 | 50 | 25 |" in markdown
 
 
@@ -45,7 +45,7 @@ def test_seeds_are_runs_with_mean_and_std():
     column = stage_tables(trials)[("ACT", "lite6_chopsticks")].columns["2nd Put"]
     assert column.per_run == [50.0, 100.0] and column.mean == 75.0
     assert column.std == pytest.approx(35.355, abs=1e-3)
-    assert "| ACT | 75 ± 35 |" in layout_markdown(trials, "table4")
+    assert "| ACT | 75 ± 35 |" in table_markdown(trials, "table4")
 
 
 def test_efforts_average_per_object_with_fails_capped():
@@ -62,7 +62,7 @@ def test_table5_puts_the_tasks_side_by_side_and_marks_missing_ones(tmp_path):
         append_trial(log, Trial("lite6_plug_insertion", "MEAT", stage))
     append_trial(log, Trial("lite6_sort_pens", "MEAT", 1))
     trials = read_trials(log)
-    markdown = layout_markdown(trials, "table5")
+    markdown = table_markdown(trials, "table5")
     assert "| MEAT | 75 | 50 | - | - | - | 100 | - |" in markdown
 
 
@@ -99,14 +99,14 @@ def test_the_cli_adds_trials_by_stage_name_and_reports(tmp_path, capsys):
         ]
     )
     assert [trial.stage for trial in read_trials(log)] == [6, 2]
-    main(["report", "--log", str(log), "--layout", "table4", "--output", str(tmp_path / "t4.md")])
+    main(["report", "--log", str(log), "--table", "table4", "--output", str(tmp_path / "t4.md")])
     assert "| MEAT | 100 | 100 | 50 | 50 | 50 | 50 |" in (tmp_path / "t4.md").read_text()
     with pytest.raises(SystemExit):
         main(["add", "--log", str(log), "--task", "lite6_chopsticks", "--model", "M", "--stage", "fly"])
     assert "one of ['start', 'locate_1'" in capsys.readouterr().err
     before = log.read_text()
     with pytest.raises(SystemExit) as raised:  # the table written over the log would lose every trial
-        main(["report", "--log", str(log), "--layout", "table4", "--output", str(log)])
+        main(["report", "--log", str(log), "--table", "table4", "--output", str(log)])
     assert raised.value.code == 2 and f"--output={log} is the input {log}" in capsys.readouterr().err
     assert log.read_text() == before
 

@@ -16,10 +16,10 @@ from lerobot_meat.experiments.commands import (
     train_command,
 )
 from lerobot_meat.experiments.plan import PlanError, Run, load_plan, parse_plan
-from lerobot_meat.experiments.store import Layout
+from lerobot_meat.experiments.store import RunStore
 
 PLANS = Path(__file__).resolve().parents[2] / "examples" / "plans"
-OUT = Layout(Path("/out"))
+OUT = RunStore(Path("/out"))
 
 
 def test_commands_use_the_same_eval_seed_and_the_run_seed(plan_dict):
@@ -221,7 +221,7 @@ def test_a_kitchen_plan_evaluates_on_what_it_recorded(plan_dict):
     plan_dict["dataset"] = {"num_episodes": 2, "subtasks": "partial"}
     plan_dict["eval"]["env_type"] = "franka_kitchen"
     plan = parse_plan(plan_dict)
-    cmd = eval_command(plan, Layout(Path("out")), plan.runs()[0])
+    cmd = eval_command(plan, RunStore(Path("out")), plan.runs()[0])
     assert '--env.cameras=["overview"]' in cmd and "--env.observation_height=32" in cmd
     assert '--env.tasks_to_complete=["microwave", "kettle", "bottom burner", "light switch"]' in cmd
     plan_dict["eval"]["env_flags"] = {"tasks_to_complete": ["kettle"]}

@@ -5,7 +5,7 @@ from pathlib import Path
 
 from lerobot_meat.experiments import aggregate_plan, dry_run, execute_plan, parse_plan
 from lerobot_meat.experiments.report import write_results
-from lerobot_meat.experiments.store import Layout
+from lerobot_meat.experiments.store import RunStore
 
 
 def test_failed_recording_and_failed_run_do_not_stop_the_plan(tmp_path, plan_dict, fake_clis, quiet):
@@ -68,7 +68,7 @@ def test_a_failed_run_resumes_at_its_failed_stage(tmp_path, plan_dict, fake_clis
 
 def test_an_interrupted_training_is_started_afresh(tmp_path, plan_dict, fake_clis, quiet):
     plan = parse_plan(plan_dict)
-    leftover = Layout(tmp_path).run_dir(parse_plan(plan_dict).runs()[0]) / "train" / "checkpoints"
+    leftover = RunStore(tmp_path).run_dir(parse_plan(plan_dict).runs()[0]) / "train" / "checkpoints"
     leftover.mkdir(parents=True)  # a killed lerobot-train: an output dir without the last checkpoint
     statuses = execute_plan(plan, tmp_path, executor=quiet(fake_clis()))
     assert statuses["transfer_cube/act/seed_0"].done  # the fake train, like the real one, needs a fresh dir
@@ -86,7 +86,7 @@ def test_only_selects_runs_by_glob(tmp_path, plan_dict, fake_clis, quiet):
 def test_dry_run_writes_nothing(tmp_path, plan_dict):
     lines: list[str] = []
     plan = parse_plan(plan_dict)
-    dry_run(plan, Layout(tmp_path / "out"), plan.runs(), log=lines.append)
+    dry_run(plan, RunStore(tmp_path / "out"), plan.runs(), log=lines.append)
     assert not (tmp_path / "out").exists()
     assert sum("lerobot-train" in line for line in lines) == 2
     assert (
@@ -112,7 +112,7 @@ def test_a_robomimic_plan_converts_its_sources_and_reports_table2(tmp_path, plan
     row = results.tasks["tool_hang"].table2["meat"]
     assert (row.highest, row.average, row.seeds) == (25.0, 25.0, [0, 1])
     dry = []
-    dry_run(plan, Layout(tmp_path), plan.runs(), log=dry.append)
+    dry_run(plan, RunStore(tmp_path), plan.runs(), log=dry.append)
     assert "lerobot_meat.datasets.convert robomimic ph/low_dim_v15.hdf5" in dry[0]
 
 

@@ -8,20 +8,20 @@ from lerobot_meat.compat import tracking_off_flags
 from lerobot_meat.experiments import execute_plan
 from lerobot_meat.experiments.executors import Executor, Job, LocalExecutor, record_dataset, run_job
 from lerobot_meat.experiments.plan import Run, parse_plan
-from lerobot_meat.experiments.store import DatasetStatus, Layout, RunStatus, read_run_status
+from lerobot_meat.experiments.store import DatasetStatus, RunStatus, RunStore, read_run_status
 
 DONE = DatasetStatus("transfer_cube", "done")
 
 
 def test_run_job_runs_every_stage_and_writes_the_status(tmp_path, plan_dict, fake_clis):
-    plan, layout, fake = parse_plan(plan_dict), Layout(tmp_path), fake_clis()
-    job = Job(plan, Run("transfer_cube", "meat", 0), layout)
+    plan, store, fake = parse_plan(plan_dict), RunStore(tmp_path), fake_clis()
+    job = Job(plan, Run("transfer_cube", "meat", 0), store)
     status = run_job(job, DONE, fake)
     assert status.done and status.attempts == 1 and status.skipped_stages == []
     assert set(status.durations_s) == {"train", "eval", "routing"}
     assert (status.policy_type, status.seed, status.eval_seed) == ("meat", 0, 1000)
-    assert read_run_status(layout, job.run) == status
-    directory = layout.run_dir(job.run)
+    assert read_run_status(store, job.run) == status
+    directory = store.run_dir(job.run)
     commands = json.loads((directory / "commands.json").read_text())
     assert list(commands) == ["train", "eval", "routing"]
     assert commands["train"]["argv"] == fake.calls[0] and commands["train"]["shell"].endswith(
@@ -34,14 +34,14 @@ def test_run_job_after_a_failed_recording_runs_nothing(tmp_path, plan_dict, fake
     fake = fake_clis()
     failed = DatasetStatus("transfer_cube", "failed", error="no episode was saved")
     status = run_job(
-        Job(parse_plan(plan_dict), Run("transfer_cube", "act", 0), Layout(tmp_path)), failed, fake
+        Job(parse_plan(plan_dict), Run("transfer_cube", "act", 0), RunStore(tmp_path)), failed, fake
     )
     assert status.failed_stage == "dataset" and "no episode was saved" in status.error
     assert fake.calls == []
 
 
 def test_run_job_counts_attempts_and_names_the_failed_stage(tmp_path, plan_dict, fake_clis):
-    job = Job(parse_plan(plan_dict), Run("transfer_cube", "meat", 0), Layout(tmp_path))
+    job = Job(parse_plan(plan_dict), Run("transfer_cube", "meat", 0), RunStore(tmp_path))
     first = run_job(job, DONE, fake_clis(fail={"lerobot-meat-routing": "CUDA error"}))
     assert (first.status, first.failed_stage, first.attempts) == ("failed", "routing", 1)
     assert "CUDA error" in first.error
@@ -50,21 +50,21 @@ def test_run_job_counts_attempts_and_names_the_failed_stage(tmp_path, plan_dict,
 
 
 def test_record_dataset_once_then_skipped(tmp_path, plan_dict, fake_clis):
-    plan, layout, fake = parse_plan(plan_dict), Layout(tmp_path), fake_clis()
-    status = record_dataset(plan, layout, "transfer_cube", fake)
+    plan, store, fake = parse_plan(plan_dict), RunStore(tmp_path), fake_clis()
+    status = record_dataset(plan, store, "transfer_cube", fake)
     assert status.done and status.n_saved == 2 and not status.skipped
-    assert json.loads(layout.dataset_status("transfer_cube").read_text())["status"] == "done"
-    assert (layout.dataset_logs("transfer_cube") / "command.txt").read_text().startswith(fake.calls[0][0])
-    again = record_dataset(plan, layout, "transfer_cube", fake)
+    assert json.loads(store.dataset_status("transfer_cube").read_text())["status"] == "done"
+    assert (store.dataset_logs("transfer_cube") / "command.txt").read_text().startswith(fake.calls[0][0])
+    again = record_dataset(plan, store, "transfer_cube", fake)
     assert again.skipped and again.n_saved == 2 and len(fake.calls) == 1
 
 
 def test_record_dataset_failure_is_recorded_not_raised(tmp_path, plan_dict, fake_clis):
-    layout = Layout(tmp_path)
+    store = RunStore(tmp_path)
     fake = fake_clis(fail={"--task=transfer_cube": "RuntimeError: no episode was saved"})
-    status = record_dataset(parse_plan(plan_dict), layout, "transfer_cube", fake)
+    status = record_dataset(parse_plan(plan_dict), store, "transfer_cube", fake)
     assert not status.done and "no episode was saved" in status.error
-    assert json.loads(layout.dataset_status("transfer_cube").read_text())["status"] == "failed"
+    assert json.loads(store.dataset_status("transfer_cube").read_text())["status"] == "failed"
 
 
 class ReversedExecutor(Executor):
@@ -77,7 +77,7 @@ class ReversedExecutor(Executor):
     def run(self, jobs: Sequence[Job]) -> Iterator[RunStatus]:
         self.received = [job.id for job in jobs]
         for task in dict.fromkeys(job.run.task for job in jobs):
-            dataset = record_dataset(jobs[0].plan, jobs[0].layout, task, self.runner)
+            dataset = record_dataset(jobs[0].plan, jobs[0].store, task, self.runner)
         for job in reversed(jobs):
             yield run_job(job, dataset, self.runner)
 
@@ -101,7 +101,7 @@ def test_any_executor_gets_only_the_runs_that_need_work(tmp_path, plan_dict, fak
 def test_local_executor_records_each_tasks_dataset_once_before_its_runs(tmp_path, plan_dict, fake_clis):
     plan_dict.update(tasks=["transfer_cube", "insertion"], seeds=[0, 1])
     plan, fake, lines = parse_plan(plan_dict), fake_clis(), []
-    jobs = [Job(plan, run, Layout(tmp_path)) for run in plan.runs()]
+    jobs = [Job(plan, run, RunStore(tmp_path)) for run in plan.runs()]
     statuses = list(LocalExecutor(fake, progress=False, log=lines.append).run(jobs))
     assert [status.run for status in statuses] == [job.id for job in jobs]
     names = fake.names()
@@ -119,7 +119,7 @@ def test_local_executor_records_each_tasks_dataset_once_before_its_runs(tmp_path
 
 def test_local_executor_logs_failures(tmp_path, plan_dict, fake_clis):
     plan, lines = parse_plan(plan_dict), []
-    jobs = [Job(plan, run, Layout(tmp_path)) for run in plan.runs()]
+    jobs = [Job(plan, run, RunStore(tmp_path)) for run in plan.runs()]
     executor = LocalExecutor(
         fake_clis(fail={"--policy.type=act": "bad flag"}), progress=False, log=lines.append
     )

@@ -15,7 +15,7 @@ from lerobot_meat.experiments.stages import (
     run_stages,
     subprocess_runner,
 )
-from lerobot_meat.experiments.store import Layout
+from lerobot_meat.experiments.store import RunStore
 
 
 class Recorder:
@@ -110,13 +110,13 @@ def test_an_output_written_elsewhere_is_verified_there_and_copied_into_place(tmp
 
 def test_a_plans_stages_and_what_proves_them_done(tmp_path, plan_dict):
     plan = parse_plan(plan_dict)
-    layout = Layout(tmp_path)
+    store = RunStore(tmp_path)
     run = Run("transfer_cube", "meat", 0)
-    directory = layout.run_dir(run)
-    stages = run_stages(plan, layout, run)
+    directory = store.run_dir(run)
+    stages = run_stages(plan, store, run)
     assert [stage.name for stage in stages] == ["train", "eval", "routing"]
     train, evaluation, routing = stages
-    assert train.output == layout.checkpoint(run) / "config.json" and train.partial == (directory / "train",)
+    assert train.output == store.checkpoint(run) / "config.json" and train.partial == (directory / "train",)
     assert evaluation.output == directory / "eval_info.json"
     assert evaluation.produced == directory / "eval" / "eval_info.json"
     assert routing.output == directory / "routing" / "table3.json"
@@ -125,10 +125,10 @@ def test_a_plans_stages_and_what_proves_them_done(tmp_path, plan_dict):
     routing.output.write_text("[]")
     evaluation.output.write_text("{}")
     assert not routing.is_complete() and not evaluation.is_complete()
-    record = dataset_stage(plan, layout, "transfer_cube")
+    record = dataset_stage(plan, store, "transfer_cube")
     assert (
         record.name == "record"
-        and record.output == layout.dataset_root("transfer_cube") / "scripted_summary.json"
+        and record.output == store.dataset_root("transfer_cube") / "scripted_summary.json"
     )
     assert record.partial == ()  # the recorder's --overwrite replaces a broken dataset itself
 

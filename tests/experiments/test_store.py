@@ -1,4 +1,4 @@
-"""The on-disk layout and the status records."""
+"""The run store and the status records."""
 
 import json
 from pathlib import Path
@@ -6,8 +6,8 @@ from pathlib import Path
 from lerobot_meat.experiments.plan import Run
 from lerobot_meat.experiments.store import (
     DatasetStatus,
-    Layout,
     RunStatus,
+    RunStore,
     read_dataset_status,
     read_run_status,
     write_json,
@@ -33,27 +33,27 @@ FINISHED = {
 
 
 def test_the_layout_of_runs_and_datasets():
-    layout = Layout(Path("/out"))
-    assert layout.run_dir(RUN) == Path("/out/runs/transfer_cube/meat/seed_42")
-    assert layout.checkpoint(RUN) == Path(
+    store = RunStore(Path("/out"))
+    assert store.run_dir(RUN) == Path("/out/runs/transfer_cube/meat/seed_42")
+    assert store.checkpoint(RUN) == Path(
         "/out/runs/transfer_cube/meat/seed_42/train/checkpoints/last/pretrained_model"
     )
-    assert layout.dataset_root("insertion") == Path("/out/data/insertion")
-    assert layout.dataset_status("insertion") == Path("/out/data/insertion.status.json")
-    assert layout.dataset_logs("insertion") == Path("/out/data/insertion.logs")
-    assert (layout.plan_file, layout.results_json, layout.results_md) == tuple(
+    assert store.dataset_root("insertion") == Path("/out/data/insertion")
+    assert store.dataset_status("insertion") == Path("/out/data/insertion.status.json")
+    assert store.dataset_logs("insertion") == Path("/out/data/insertion.logs")
+    assert (store.plan_file, store.results_json, store.results_md) == tuple(
         Path("/out") / name for name in ("plan.json", "results.json", "results.md")
     )
 
 
 def test_a_finished_run_is_read_back_as_done_and_rewritten_unchanged(tmp_path):
-    layout = Layout(tmp_path)
-    layout.run_dir(RUN).mkdir(parents=True)
-    (layout.run_dir(RUN) / "status.json").write_text(json.dumps(FINISHED))
-    status = read_run_status(layout, RUN)
+    store = RunStore(tmp_path)
+    store.run_dir(RUN).mkdir(parents=True)
+    (store.run_dir(RUN) / "status.json").write_text(json.dumps(FINISHED))
+    status = read_run_status(store, RUN)
     assert status.done and status.durations_s["train"] == 812.3 and not status.skipped
-    write_run_status(layout, RUN, status)
-    assert json.loads((layout.run_dir(RUN) / "status.json").read_text()) == FINISHED
+    write_run_status(store, RUN, status)
+    assert json.loads((store.run_dir(RUN) / "status.json").read_text()) == FINISHED
 
 
 def test_a_failed_status_keeps_where_and_why():
@@ -65,22 +65,22 @@ def test_a_failed_status_keeps_where_and_why():
 
 
 def test_missing_or_unreadable_statuses_read_as_none(tmp_path):
-    layout = Layout(tmp_path)
-    assert read_run_status(layout, RUN) is None
-    layout.run_dir(RUN).mkdir(parents=True)
-    (layout.run_dir(RUN) / "status.json").write_text('{"run": "trunc')
-    assert read_run_status(layout, RUN) is None
-    assert read_dataset_status(layout, "transfer_cube") is None
+    store = RunStore(tmp_path)
+    assert read_run_status(store, RUN) is None
+    store.run_dir(RUN).mkdir(parents=True)
+    (store.run_dir(RUN) / "status.json").write_text('{"run": "trunc')
+    assert read_run_status(store, RUN) is None
+    assert read_dataset_status(store, "transfer_cube") is None
 
 
 def test_hand_written_statuses_need_only_the_status(tmp_path):
-    layout = Layout(tmp_path)
-    layout.run_dir(RUN).mkdir(parents=True)
-    (layout.run_dir(RUN) / "status.json").write_text('{"status": "failed", "error": "x", "extra": 1}')
-    assert read_run_status(layout, RUN) == RunStatus(run=RUN.id, status="failed", error="x")
-    layout.dataset_status("insertion").parent.mkdir(parents=True)
-    layout.dataset_status("insertion").write_text('{"status": "done", "n_saved": 50}')
-    assert read_dataset_status(layout, "insertion") == DatasetStatus("insertion", "done", n_saved=50)
+    store = RunStore(tmp_path)
+    store.run_dir(RUN).mkdir(parents=True)
+    (store.run_dir(RUN) / "status.json").write_text('{"status": "failed", "error": "x", "extra": 1}')
+    assert read_run_status(store, RUN) == RunStatus(run=RUN.id, status="failed", error="x")
+    store.dataset_status("insertion").parent.mkdir(parents=True)
+    store.dataset_status("insertion").write_text('{"status": "done", "n_saved": 50}')
+    assert read_dataset_status(store, "insertion") == DatasetStatus("insertion", "done", n_saved=50)
 
 
 def test_write_json_replaces_the_file_whole(tmp_path):

@@ -25,7 +25,7 @@ from lerobot_meat.chopsticks.scene import (
 )
 from lerobot_meat.chopsticks.script import chopsticks_waypoints, trajectory
 from lerobot_meat.chopsticks.stages import ChopsticksProgress, CupGeometry
-from lerobot_meat.evaluation.trials import Trial, append_trial, efforts_markdown, layout_markdown
+from lerobot_meat.evaluation.trials import Trial, append_trial, efforts_markdown, table_markdown
 from lerobot_meat.robots.lite6.kinematics import ToolKinematics
 from lerobot_meat.robots.lite6.mjcf import TABLE_HEIGHT
 
@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("lerobot-meat-chopsticks: interrupted", file=sys.stderr)
         return 130
-    print(layout_markdown(trials, "table4"))
+    print(table_markdown(trials, "table4"))
     print(efforts_markdown(trials, TASK))
     return 0
 

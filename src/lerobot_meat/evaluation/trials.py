@@ -22,8 +22,8 @@ from lerobot_meat.reporting import markdown_table
 from lerobot_meat.tasks import get_task
 
 MAX_EFFORTS = 4
-# The paper's real-robot tables: layout -> the tasks whose columns it shows, in order.
-LAYOUTS = {
+# The paper's real-robot tables: table -> the tasks whose columns it shows, in order.
+TABLES = {
     "table4": ("lite6_chopsticks",),
     "table5": ("lite6_plug_insertion", "lite6_stack4", "lite6_sort_pens", "lite6_sort_chopsticks"),
 }
@@ -117,12 +117,12 @@ def efforts(trials: list[Trial], task: str) -> dict[str, list[Efforts]]:
     }
 
 
-def layout_markdown(trials: list[Trial], layout: str) -> str:
-    """The paper's Table 4 or 5 layout: a row per model, the layout's tasks' columns, success rates (%)."""
-    if layout not in LAYOUTS:
-        raise ValueError(f"layout must be one of {sorted(LAYOUTS)}, got {layout!r}")
+def table_markdown(trials: list[Trial], table: str) -> str:
+    """The paper's Table 4 or 5: a row per model, the table's tasks' columns, success rates (%)."""
+    if table not in TABLES:
+        raise ValueError(f"table must be one of {sorted(TABLES)}, got {table!r}")
     tables = stage_tables(trials)
-    tasks = LAYOUTS[layout]
+    tasks = TABLES[table]
     models = sorted({model for model, task in tables if task in tasks})
     if not models:
         raise ValueError(f"no trials of {list(tasks)} in the log")
@@ -133,14 +133,16 @@ def layout_markdown(trials: list[Trial], layout: str) -> str:
     for model in models:
         cells = [model]
         for task in tasks:
-            table = tables.get((model, task))
+            task_table = tables.get((model, task))
             for name in get_task(task).table_columns:
-                if table is None:
+                if task_table is None:
                     cells.append("-")
                 else:
-                    column = table.columns[name]
+                    column = task_table.columns[name]
                     cells.append(
-                        f"{column.mean:.0f} ± {column.std:.0f}" if table.n_runs > 1 else f"{column.mean:.0f}"
+                        f"{column.mean:.0f} ± {column.std:.0f}"
+                        if task_table.n_runs > 1
+                        else f"{column.mean:.0f}"
                     )
         rows.append(cells)
     counts = ", ".join(

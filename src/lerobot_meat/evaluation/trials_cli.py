@@ -1,8 +1,8 @@
 """`lerobot-meat-trials`: mark real Lite 6 trials as they run, then print the paper's Table 4 / 5 and Fig. 12.
 
 lerobot-meat-trials add --log trials.jsonl --task lite6_chopsticks --model MEAT --stage put_1 --efforts 2,1
-lerobot-meat-trials report --log trials.jsonl --layout table4
-lerobot-meat-trials report --log trials.jsonl --layout efforts
+lerobot-meat-trials report --log trials.jsonl --table table4
+lerobot-meat-trials report --log trials.jsonl --table efforts
 """
 
 import argparse
@@ -10,12 +10,12 @@ import sys
 from pathlib import Path
 
 from lerobot_meat.evaluation.trials import (
-    LAYOUTS,
+    TABLES,
     Trial,
     append_trial,
     efforts_markdown,
-    layout_markdown,
     read_trials,
+    table_markdown,
 )
 from lerobot_meat.outputs import OutputConflictError, check_outside_inputs
 from lerobot_meat.tasks import TASKS, get_task
@@ -51,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     add.add_argument("--efforts", default="", help="attempts per object, comma-separated (e.g. 2,1)")
     report = commands.add_parser("report", help="print a table from the log")
     report.add_argument("--log", type=Path, required=True)
-    report.add_argument("--layout", required=True, choices=[*sorted(LAYOUTS), "efforts"])
+    report.add_argument("--table", required=True, choices=[*sorted(TABLES), "efforts"])
     report.add_argument("--output", type=Path, default=None, help="also write the table here")
     return parser
 
@@ -80,7 +80,7 @@ def _trials(argv: list[str] | None) -> None:
         if args.output is not None:
             check_outside_inputs(args.output, [args.log], "--output")
         trials = read_trials(args.log)
-        text = efforts_markdown(trials) if args.layout == "efforts" else layout_markdown(trials, args.layout)
+        text = efforts_markdown(trials) if args.table == "efforts" else table_markdown(trials, args.table)
     except (ValueError, OutputConflictError) as error:
         parser.error(str(error))
     print(text)

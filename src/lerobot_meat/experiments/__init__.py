@@ -9,7 +9,8 @@ settings and models; every (task, model, seed) is a run with its own directory, 
 - `commands`: the `lerobot-meat-scripted` / `lerobot-train` / `lerobot-eval` / `lerobot-meat-routing` lines.
 - `stages`: `Stage`, the one resumable step (skip when complete, clean a partial output, run, verify), and
   the dataset, train, eval and routing stages of a plan; `CommandRunner`, `subprocess_runner`.
-- `store`: the on-disk layout (`Layout`) and the `status.json` records (`RunStatus`, `DatasetStatus`).
+- `store`: the run store (`RunStore`: where every output of a plan goes) and the `status.json` records
+  (`RunStatus`, `DatasetStatus`).
 - `executors`: `Executor`, the job-level interface, with `Job`, `record_dataset` and `run_job`;
   `LocalExecutor` runs jobs one after another here.
 - `execute`: `execute_plan` picks the runs that still need work and hands them to an executor; `dry_run`.

@@ -8,7 +8,7 @@
   over seeds or over evaluated checkpoints (`table2_row`).
 
 `aggregate_results` is a pure function of per-episode rewards and routing rows; `collect` reads those from a
-plan's run directories, and `aggregate_plan` does both. `to_dict()` gives the `results.json` layout.
+plan's run directories, and `aggregate_plan` does both. `to_dict()` gives the `results.json` store.
 """
 
 from __future__ import annotations
@@ -28,8 +28,8 @@ from lerobot_meat.experiments.plan import Plan
 from lerobot_meat.experiments.stages import read_routing_row
 from lerobot_meat.experiments.store import (
     DatasetStatus,
-    Layout,
     RunStatus,
+    RunStore,
     read_dataset_status,
     read_run_status,
 )
@@ -314,18 +314,18 @@ class Collected:
     checkpoints: dict[str, dict[str, dict[int, dict[int, list[float]]]]] = field(default_factory=dict)
 
 
-def collect(plan: Plan, layout: Layout) -> Collected:
+def collect(plan: Plan, store: RunStore) -> Collected:
     """Read every run's results; only runs whose status is done count."""
     data = Collected({task: {model: {} for model in plan.models} for task in plan.tasks}, {}, [], [])
     for run in plan.runs():
-        status = read_run_status(layout, run)
+        status = read_run_status(store, run)
         if status is None:
             data.pending.append(run.id)
             continue
         if not status.done:
             data.failed.append(status)
             continue
-        directory = layout.run_dir(run)
+        directory = store.run_dir(run)
         try:
             data.max_rewards[run.task][run.model][run.seed] = max_rewards_from_eval_info(
                 directory / "eval_info.json"
@@ -347,7 +347,7 @@ def collect(plan: Plan, layout: Layout) -> Collected:
 
 
 def collect_chunk_errors(
-    plan: Plan, layout: Layout, missing: list[str] | None = None
+    plan: Plan, store: RunStore, missing: list[str] | None = None
 ) -> dict[str, dict[str, list[ChunkErrors]]]:
     """task -> model -> the chunk errors of its done runs, in seed order (empty without the stage). The ids
     of done runs without a chunk-error file (finished before the stage was enabled) go to `missing`."""
@@ -355,8 +355,8 @@ def collect_chunk_errors(
     if not plan.chunk_error.enabled:
         return found
     for run in plan.runs():
-        status = read_run_status(layout, run)
-        path = layout.run_dir(run) / "chunk_error.json"
+        status = read_run_status(store, run)
+        path = store.run_dir(run) / "chunk_error.json"
         if status is None or not status.done:
             continue
         if path.is_file():
@@ -370,8 +370,8 @@ def aggregate_plan(
     plan: Plan, output_dir: Path | str | None = None, n_boot: int = BOOTSTRAP_SAMPLES
 ) -> Results:
     """The plan's results from whatever exists under its output directory (nothing is written)."""
-    layout = Layout(Path(output_dir or plan.output_dir))
-    data = collect(plan, layout)
+    store = RunStore(Path(output_dir or plan.output_dir))
+    data = collect(plan, store)
     results = aggregate_results(
         data.max_rewards,
         data.routing,
@@ -385,7 +385,7 @@ def aggregate_plan(
     )
     results.plan = plan.name
     missing: list[str] = []
-    for task, models in collect_chunk_errors(plan, layout, missing).items():
+    for task, models in collect_chunk_errors(plan, store, missing).items():
         if task in results.tasks:
             results.tasks[task].chunk_error = chunk_error_table(models, plan.comparison_pairs(), n_boot)
     for run_id in missing:
@@ -393,7 +393,7 @@ def aggregate_plan(
         if task in results.tasks:
             results.tasks[task].chunk_error_missing.append(run_id)
     for task in plan.tasks:
-        status = read_dataset_status(layout, task)
+        status = read_dataset_status(store, task)
         if status is not None:
             results.datasets[task] = status
     return results

@@ -25,7 +25,7 @@ from lerobot_meat.experiments.plan import Plan, PlanError, load_plan, select_run
 from lerobot_meat.experiments.policy_fields import check_policy_fields
 from lerobot_meat.experiments.report import write_results
 from lerobot_meat.experiments.sections import EXECUTOR_TYPES
-from lerobot_meat.experiments.store import Layout, error_line
+from lerobot_meat.experiments.store import RunStore, error_line
 
 PROG = "lerobot-meat-experiment"
 EXIT_CODES = (
@@ -214,15 +214,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     if args.command == "seeds":
         return print_seeds_needed(args, plan)
-    layout = Layout(Path(args.output_dir or plan.output_dir))
+    store = RunStore(Path(args.output_dir or plan.output_dir))
     if args.command == "run":
         if args.dry_run:
-            dry_run(plan, layout, select_runs(plan.runs(), args.only))
+            dry_run(plan, store, select_runs(plan.runs(), args.only))
             return 0
         try:
             executor = make_executor(plan, args)  # a missing extra or a bad setting fails here
             statuses = execute_plan(
-                plan, layout.root, only=args.only, retry_failed=not args.skip_failed, executor=executor
+                plan, store.root, only=args.only, retry_failed=not args.skip_failed, executor=executor
             )
         except ExecutorError as error:
             print(f"{PROG}: {error}", file=sys.stderr)
@@ -238,9 +238,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         failed = [status for status in statuses.values() if not status.done]
     else:
         failed = []
-    write_results(plan, layout.root)
-    print(layout.results_md.read_text())
-    print(f"written: {layout.results_md}, {layout.results_json}")
+    write_results(plan, store.root)
+    print(store.results_md.read_text())
+    print(f"written: {store.results_md}, {store.results_json}")
     if failed:
         # Last, on stderr: what a shell chain or a CI log shows of a run that did not finish.
         reasons = "; ".join(f"{status.run} ({error_line(status.error) or 'no error recorded'})"

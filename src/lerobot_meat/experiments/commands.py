@@ -6,7 +6,7 @@
     lerobot-eval            --seed=<plan eval seed>: the same evaluation episodes for every model
     lerobot-meat-routing    MEAT runs only, replaying a few dataset episodes
 
-Each builder is a pure function of the plan, the output layout and the run, so a dry run prints exactly
+Each builder is a pure function of the plan, the output store and the run, so a dry run prints exactly
 what a real one executes.
 """
 
@@ -20,7 +20,7 @@ from typing import Any
 from lerobot_meat.compat import tracking_off_flags
 from lerobot_meat.experiments.plan import Plan, Run
 from lerobot_meat.experiments.sections import OBSERVED_ENV_TYPES
-from lerobot_meat.experiments.store import Layout
+from lerobot_meat.experiments.store import RunStore
 from lerobot_meat.tasks import TASKS, kitchen_task_set
 
 
@@ -40,14 +40,14 @@ def bin_dir() -> Path:
     return Path(sys.executable).parent
 
 
-def record_command(plan: Plan, layout: Layout, task: str, heldout: bool = False) -> list[str]:
+def record_command(plan: Plan, store: RunStore, task: str, heldout: bool = False) -> list[str]:
     """The scripted recorder for the task's training dataset, or with `heldout` for the chunk-error stage's
     held-out episodes (the same observation and recording options, other seeds)."""
     dataset, obs = plan.dataset, plan.observation
-    root, repo_id = layout.dataset_root(task), f"local/{task}"
+    root, repo_id = store.dataset_root(task), f"local/{task}"
     num_episodes, seed = dataset.num_episodes, dataset.seed
     if heldout:
-        root, repo_id = layout.heldout_root(task), f"local/{task}_heldout"
+        root, repo_id = store.heldout_root(task), f"local/{task}_heldout"
         num_episodes, seed = plan.chunk_error.episodes, plan.chunk_error.seed
     cmd = [
         str(bin_dir() / "lerobot-meat-scripted"),
@@ -74,7 +74,7 @@ def record_command(plan: Plan, layout: Layout, task: str, heldout: bool = False)
     return cmd
 
 
-def convert_command(plan: Plan, layout: Layout, task: str) -> list[str]:
+def convert_command(plan: Plan, store: RunStore, task: str) -> list[str]:
     """`lerobot-meat-convert robomimic` of the task's `dataset.source` file, as the plan observes it."""
     dataset, obs = plan.dataset, plan.observation
     cmd = [
@@ -83,7 +83,7 @@ def convert_command(plan: Plan, layout: Layout, task: str) -> list[str]:
         "lerobot_meat.datasets.convert",
         "robomimic",
         dataset.source[task],
-        str(layout.dataset_root(task)),
+        str(store.dataset_root(task)),
         f"--dataset.repo_id=local/{task}",
         f"--cameras={','.join(obs.cameras) or 'none'}",
         f"--image-height={obs.image_height}",
@@ -101,11 +101,11 @@ def convert_command(plan: Plan, layout: Layout, task: str) -> list[str]:
     return cmd
 
 
-def dataset_command(plan: Plan, layout: Layout, task: str) -> list[str]:
+def dataset_command(plan: Plan, store: RunStore, task: str) -> list[str]:
     """The command that makes the task's dataset: a conversion of its source, or the scripted recorder."""
     if task in plan.dataset.source:
-        return convert_command(plan, layout, task)
-    return record_command(plan, layout, task)
+        return convert_command(plan, store, task)
+    return record_command(plan, store, task)
 
 
 def source_run(plan: Plan, run: Run) -> Run | None:
@@ -114,24 +114,24 @@ def source_run(plan: Plan, run: Run) -> Run | None:
     return None if source is None else Run(run.task, source, run.seed)
 
 
-def start_checkpoint(plan: Plan, layout: Layout, source: Run) -> Path:
+def start_checkpoint(plan: Plan, store: RunStore, source: Run) -> Path:
     """The source run's checkpoint at its last step: `last` may point to an intermediate one while that run
     still trains, or after its training died."""
-    return layout.checkpoint_at(source, plan.train.steps, plan.train.steps)
+    return store.checkpoint_at(source, plan.train.steps, plan.train.steps)
 
 
-def upcycle_command(plan: Plan, layout: Layout, run: Run) -> list[str]:
+def upcycle_command(plan: Plan, store: RunStore, run: Run) -> list[str]:
     """`lerobot-meat-upcycle` of the source run's ACT checkpoint into the run's `upcycled` MEAT checkpoint."""
     return [
         str(bin_dir() / "lerobot-meat-upcycle"),
-        f"--act.path={start_checkpoint(plan, layout, source_run(plan, run))}",
-        f"--output-dir={layout.run_dir(run) / 'upcycled'}",
+        f"--act.path={start_checkpoint(plan, store, source_run(plan, run))}",
+        f"--output-dir={store.run_dir(run) / 'upcycled'}",
         *(f"--policy.{key}={flag_value(value)}" for key, value in plan.models[run.model].flags.items()),
         f"--seed={run.seed}",
     ]
 
 
-def train_command(plan: Plan, layout: Layout, run: Run) -> list[str]:
+def train_command(plan: Plan, store: RunStore, run: Run) -> list[str]:
     """lerobot-train from scratch, or (`start_from`) from the upcycled or the source run's checkpoint, whose
     config then sets the architecture."""
     train, spec, source = plan.train, plan.models[run.model], source_run(plan, run)
@@ -141,17 +141,17 @@ def train_command(plan: Plan, layout: Layout, run: Run) -> list[str]:
             *(f"--policy.{key}={flag_value(v)}" for key, v in plan.model_flags(run.model, run.task).items()),
         ]
     elif spec.upcycles(plan.models):
-        policy = [f"--policy.path={layout.run_dir(run) / 'upcycled'}"]
+        policy = [f"--policy.path={store.run_dir(run) / 'upcycled'}"]
     else:
-        policy = [f"--policy.path={start_checkpoint(plan, layout, source)}"]
+        policy = [f"--policy.path={start_checkpoint(plan, store, source)}"]
     return [
         str(bin_dir() / "lerobot-train"),
         *policy,
         f"--policy.device={train.device}",
         "--policy.push_to_hub=false",
         f"--dataset.repo_id=local/{run.task}",
-        f"--dataset.root={layout.dataset_root(run.task)}",
-        f"--output_dir={layout.run_dir(run) / 'train'}",
+        f"--dataset.root={store.dataset_root(run.task)}",
+        f"--output_dir={store.run_dir(run) / 'train'}",
         f"--seed={run.seed}",
         f"--steps={train.steps}",
         # The checkpoints evaluation uses: the last, and every eval.every steps where the plan says so.
@@ -164,10 +164,10 @@ def train_command(plan: Plan, layout: Layout, run: Run) -> list[str]:
     ]
 
 
-def eval_command(plan: Plan, layout: Layout, run: Run, step: int | None = None) -> list[str]:
+def eval_command(plan: Plan, store: RunStore, run: Run, step: int | None = None) -> list[str]:
     """lerobot-eval of the run's final checkpoint, or of the one saved at `step` (into `eval_<step>`)."""
     evaluation, obs = plan.eval, plan.observation
-    checkpoint = layout.checkpoint(run) if step is None else layout.checkpoint_at(run, step, plan.train.steps)
+    checkpoint = store.checkpoint(run) if step is None else store.checkpoint_at(run, step, plan.train.steps)
     cmd = [
         str(bin_dir() / "lerobot-eval"),
         f"--policy.path={checkpoint}",
@@ -196,22 +196,22 @@ def eval_command(plan: Plan, layout: Layout, run: Run, step: int | None = None) 
         f"--eval.n_episodes={evaluation.n_episodes}",
         f"--eval.batch_size={evaluation.batch_size}",
         f"--seed={evaluation.seed}",  # the same for every model and seed: identical evaluation episodes
-        f"--output_dir={layout.run_dir(run) / ('eval' if step is None else f'eval_{step}')}",
+        f"--output_dir={store.run_dir(run) / ('eval' if step is None else f'eval_{step}')}",
         *evaluation.flags,
     ]
 
 
-def routing_command(plan: Plan, layout: Layout, run: Run) -> list[str]:
+def routing_command(plan: Plan, store: RunStore, run: Run) -> list[str]:
     routing = plan.routing
     cmd = [
         str(bin_dir() / "lerobot-meat-routing"),
-        f"--policy.path={layout.checkpoint(run)}",
+        f"--policy.path={store.checkpoint(run)}",
         "--source=dataset",
         f"--dataset.repo_id=local/{run.task}",
-        f"--dataset.root={layout.dataset_root(run.task)}",
+        f"--dataset.root={store.dataset_root(run.task)}",
         f"--episodes={routing.episodes}",
         f"--device={plan.eval.device}",
-        f"--output-dir={layout.run_dir(run) / 'routing'}",
+        f"--output-dir={store.run_dir(run) / 'routing'}",
         "--no-progress",
     ]
     if routing.max_steps is not None:
@@ -219,31 +219,31 @@ def routing_command(plan: Plan, layout: Layout, run: Run) -> list[str]:
     return cmd
 
 
-def chunk_error_command(plan: Plan, layout: Layout, run: Run) -> list[str]:
+def chunk_error_command(plan: Plan, store: RunStore, run: Run) -> list[str]:
     return [
         str(bin_dir() / "lerobot-meat-chunk-error"),
         "measure",
-        f"--policy.path={layout.checkpoint(run)}",
-        f"--dataset.root={layout.heldout_root(run.task)}",
+        f"--policy.path={store.checkpoint(run)}",
+        f"--dataset.root={store.heldout_root(run.task)}",
         f"--dataset.repo_id=local/{run.task}_heldout",
         f"--batch-size={plan.chunk_error.batch_size}",
         f"--device={plan.eval.device}",
-        f"--output={layout.run_dir(run) / 'chunk_error.json'}",
+        f"--output={store.run_dir(run) / 'chunk_error.json'}",
     ]
 
 
-def run_commands(plan: Plan, layout: Layout, run: Run) -> dict[str, list[str]]:
+def run_commands(plan: Plan, store: RunStore, run: Run) -> dict[str, list[str]]:
     """The run's commands by stage name, in execution order (upcycle for a MEAT model started from an ACT
     one, routing for MEAT runs only)."""
     commands = {}
     if plan.models[run.model].upcycles(plan.models):
-        commands["upcycle"] = upcycle_command(plan, layout, run)
-    commands["train"] = train_command(plan, layout, run)
+        commands["upcycle"] = upcycle_command(plan, store, run)
+    commands["train"] = train_command(plan, store, run)
     for step in plan.eval_steps()[:-1]:  # the intermediate checkpoints, where the plan evaluates them
-        commands[f"eval_{step}"] = eval_command(plan, layout, run, step)
-    commands["eval"] = eval_command(plan, layout, run)
+        commands[f"eval_{step}"] = eval_command(plan, store, run, step)
+    commands["eval"] = eval_command(plan, store, run)
     if plan.chunk_error.enabled:
-        commands["chunk_error"] = chunk_error_command(plan, layout, run)
+        commands["chunk_error"] = chunk_error_command(plan, store, run)
     if plan.records_routing(run):
-        commands["routing"] = routing_command(plan, layout, run)
+        commands["routing"] = routing_command(plan, store, run)
     return commands

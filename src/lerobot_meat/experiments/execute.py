@@ -16,16 +16,16 @@ from lerobot_meat.experiments.commands import run_commands
 from lerobot_meat.experiments.executors import Executor, Job, LocalExecutor
 from lerobot_meat.experiments.plan import Plan, Run, select_runs
 from lerobot_meat.experiments.stages import dataset_stages
-from lerobot_meat.experiments.store import Layout, RunStatus, read_run_status, write_json
+from lerobot_meat.experiments.store import RunStatus, RunStore, read_run_status, write_json
 
 
-def dry_run(plan: Plan, layout: Layout, runs: Sequence[Run], log: Callable[[str], None] = print) -> None:
+def dry_run(plan: Plan, store: RunStore, runs: Sequence[Run], log: Callable[[str], None] = print) -> None:
     """Log every command the runs would execute (datasets first), writing nothing."""
     for task in dict.fromkeys(run.task for run in runs):
-        for stage in dataset_stages(plan, layout, task):
+        for stage in dataset_stages(plan, store, task):
             log(f"# dataset {task} {stage.name}\n{shlex.join(stage.command)}")
     for run in runs:
-        for stage, cmd in run_commands(plan, layout, run).items():
+        for stage, cmd in run_commands(plan, store, run).items():
             log(f"# {run.id} {stage}\n{shlex.join(cmd)}")
 
 
@@ -38,20 +38,20 @@ def execute_plan(
 ) -> dict[str, RunStatus]:
     """Execute the plan's runs (those matching `only`), skipping finished ones; returns {run id: status}
     in plan order. Runs left as they were come back with `skipped` set."""
-    layout = Layout(Path(output_dir or plan.output_dir))
+    store = RunStore(Path(output_dir or plan.output_dir))
     executor = executor or LocalExecutor()
-    executor.check_output_dir(layout.root)
-    layout.root.mkdir(parents=True, exist_ok=True)
-    write_json(layout.plan_file, plan.to_dict())
+    executor.check_output_dir(store.root)
+    store.root.mkdir(parents=True, exist_ok=True)
+    write_json(store.plan_file, plan.to_dict())
     statuses: dict[str, RunStatus] = {}
     jobs = []
     runs = select_runs(plan.runs(), only)
     for run in runs:
-        previous = read_run_status(layout, run)
+        previous = read_run_status(store, run)
         if previous is not None and (previous.done or not retry_failed):
             statuses[run.id] = dataclasses.replace(previous, skipped=True)
         else:
-            jobs.append(Job(plan, run, layout))
+            jobs.append(Job(plan, run, store))
     for status in executor.run(jobs):
         statuses[status.run] = status
     return {run.id: statuses[run.id] for run in runs if run.id in statuses}

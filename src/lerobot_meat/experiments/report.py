@@ -11,7 +11,7 @@ from lerobot_meat.experiments.aggregate import (
     collect_chunk_errors,
 )
 from lerobot_meat.experiments.plan import Plan
-from lerobot_meat.experiments.store import Layout, error_line, write_json
+from lerobot_meat.experiments.store import RunStore, error_line, write_json
 from lerobot_meat.tasks import TASKS
 
 
@@ -159,13 +159,13 @@ def write_results(
     plan: Plan, output_dir: Path | str | None = None, n_boot: int = BOOTSTRAP_SAMPLES
 ) -> Results:
     """Aggregate what exists and write `<output_dir>/results.{json,md}`; returns the results."""
-    layout = Layout(Path(output_dir or plan.output_dir))
-    results = aggregate_plan(plan, layout.root, n_boot)
-    layout.root.mkdir(parents=True, exist_ok=True)
-    write_json(layout.results_json, results.to_dict())
-    layout.results_md.write_text(results_markdown(results, f"Experiment {plan.name}"))
-    for task, models in collect_chunk_errors(plan, layout).items():
+    store = RunStore(Path(output_dir or plan.output_dir))
+    results = aggregate_plan(plan, store.root, n_boot)
+    store.root.mkdir(parents=True, exist_ok=True)
+    write_json(store.results_json, results.to_dict())
+    store.results_md.write_text(results_markdown(results, f"Experiment {plan.name}"))
+    for task, models in collect_chunk_errors(plan, store).items():
         from lerobot_meat.evaluation.chunk_error_report import plot_error_by_position
 
-        plot_error_by_position(models, layout.root / f"chunk_error_{task}.png", title=f"{plan.name}: {task}")
+        plot_error_by_position(models, store.root / f"chunk_error_{task}.png", title=f"{plan.name}: {task}")
     return results

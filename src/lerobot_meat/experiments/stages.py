@@ -33,7 +33,7 @@ from lerobot_meat.experiments.commands import (
     start_checkpoint,
 )
 from lerobot_meat.experiments.plan import Plan, Run
-from lerobot_meat.experiments.store import STDERR_TAIL, Layout
+from lerobot_meat.experiments.store import STDERR_TAIL, RunStore
 
 # Runs one command with its stdout / stderr written to the two files and returns its exit code.
 CommandRunner = Callable[[Sequence[str], Path, Path, float | None], int]
@@ -165,41 +165,41 @@ def read_routing_row(path: Path) -> dict:
 
 
 # --- the plan's stages ------------------------------------------------------------------------------------
-def dataset_stage(plan: Plan, layout: Layout, task: str) -> Stage:
-    root = layout.dataset_root(task)
+def dataset_stage(plan: Plan, store: RunStore, task: str) -> Stage:
+    root = store.dataset_root(task)
     # The recorder writes its summary last and renames the folder into place: a summary means a complete
     # dataset. `--overwrite` replaces an incomplete one, so nothing is removed here (the folder may be a
     # link to another plan's dataset).
     if task in plan.dataset.source:
         # The converter moves the dataset into place only once it is complete.
         return Stage(
-            "convert", dataset_command(plan, layout, task), root / "meta" / "info.json", read_json_object
+            "convert", dataset_command(plan, store, task), root / "meta" / "info.json", read_json_object
         )
     return Stage(
-        "record", record_command(plan, layout, task), root / "scripted_summary.json", read_json_object
+        "record", record_command(plan, store, task), root / "scripted_summary.json", read_json_object
     )
 
 
-def dataset_stages(plan: Plan, layout: Layout, task: str) -> list[Stage]:
+def dataset_stages(plan: Plan, store: RunStore, task: str) -> list[Stage]:
     """The task's dataset stage, then the held-out episodes' when the plan measures chunk errors."""
-    stages = [dataset_stage(plan, layout, task)]
+    stages = [dataset_stage(plan, store, task)]
     if plan.chunk_error.enabled:
-        summary = layout.heldout_root(task) / "scripted_summary.json"
+        summary = store.heldout_root(task) / "scripted_summary.json"
         stages.append(
             Stage(
-                "record_heldout", record_command(plan, layout, task, heldout=True), summary, read_json_object
+                "record_heldout", record_command(plan, store, task, heldout=True), summary, read_json_object
             )
         )
     return stages
 
 
-def run_stages(plan: Plan, layout: Layout, run: Run) -> list[Stage]:
+def run_stages(plan: Plan, store: RunStore, run: Run) -> list[Stage]:
     """The run's stages in execution order: (upcycle,) train, eval(s), (chunk_error,) and routing for MEAT
     runs."""
-    directory = layout.run_dir(run)
-    commands = run_commands(plan, layout, run)
+    directory = store.run_dir(run)
+    commands = run_commands(plan, store, run)
     source = source_run(plan, run)
-    start = (start_checkpoint(plan, layout, source) / "model.safetensors",) if source is not None else ()
+    start = (start_checkpoint(plan, store, source) / "model.safetensors",) if source is not None else ()
     source_id = source.id if source is not None else ""
     stages = []
     if "upcycle" in commands:
@@ -220,7 +220,7 @@ def run_stages(plan: Plan, layout: Layout, run: Run) -> list[Stage]:
         Stage(
             "train",
             commands["train"],
-            layout.checkpoint(run) / "config.json",
+            store.checkpoint(run) / "config.json",
             _is_file,
             (directory / "train",),
             requires=start,

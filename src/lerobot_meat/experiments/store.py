@@ -29,8 +29,8 @@ Record = TypeVar("Record", bound="_StatusRecord")
 
 
 @dataclass(frozen=True)
-class Layout:
-    """The on-disk layout under one output directory."""
+class RunStore:
+    """Where everything of a plan goes under one output directory (the run store)."""
 
     root: Path
 
@@ -179,20 +179,20 @@ def _read(path: Path) -> dict[str, Any] | None:
     return data if isinstance(data, dict) else None
 
 
-def read_run_status(layout: Layout, run: Run) -> RunStatus | None:
+def read_run_status(store: RunStore, run: Run) -> RunStatus | None:
     """The run's status, or None when it has none yet (never run, or its status file is unreadable)."""
-    data = _read(layout.run_dir(run) / "status.json")
+    data = _read(store.run_dir(run) / "status.json")
     return None if data is None or "status" not in data else RunStatus.from_dict({"run": run.id, **data})
 
 
-def write_run_status(layout: Layout, run: Run, status: RunStatus) -> None:
-    write_json(layout.run_dir(run) / "status.json", status.to_dict())
+def write_run_status(store: RunStore, run: Run, status: RunStatus) -> None:
+    write_json(store.run_dir(run) / "status.json", status.to_dict())
 
 
-def read_dataset_status(layout: Layout, task: str) -> DatasetStatus | None:
-    data = _read(layout.dataset_status(task))
+def read_dataset_status(store: RunStore, task: str) -> DatasetStatus | None:
+    data = _read(store.dataset_status(task))
     return None if data is None or "status" not in data else DatasetStatus.from_dict({"task": task, **data})
 
 
-def write_dataset_status(layout: Layout, status: DatasetStatus) -> None:
-    write_json(layout.dataset_status(status.task), status.to_dict())
+def write_dataset_status(store: RunStore, status: DatasetStatus) -> None:
+    write_json(store.dataset_status(status.task), status.to_dict())

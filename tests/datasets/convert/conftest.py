@@ -1,4 +1,4 @@
-"""Small episode files of each layout, written by the layouts' own writers (as their recorders write them)."""
+"""Small episode files of each format, written by the formats' own writers (as their recorders write them)."""
 
 from pathlib import Path
 
@@ -35,7 +35,7 @@ def aloha_episode():
 
 @pytest.fixture
 def lite6_episode():
-    """Write one Lite 6 episode (the paper's Appendix C layout); returns (action, qpos, qangl, images)."""
+    """Write one Lite 6 episode (the paper's Appendix C format); returns (action, qpos, qangl, images)."""
 
     def write(path: Path, length: int = 10, seed: int = 0, cameras=("wrist", "top")):
         rng = np.random.default_rng(seed)

@@ -1,10 +1,10 @@
-"""The ACT / ALOHA HDF5 layout: plain and JPEG-compressed images, values equal to the source's."""
+"""The ACT / ALOHA HDF5 format: plain and JPEG-compressed images, values equal to the source's."""
 
 import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from lerobot_meat.datasets.convert import ConvertOptions, get_layout
+from lerobot_meat.datasets.convert import ConvertOptions, get_source_format
 from lerobot_meat.datasets.convert.convert import convert
 
 
@@ -20,7 +20,7 @@ def test_episodes_convert_with_their_values_and_images(tmp_path, aloha_episode, 
     written = [
         aloha_episode(source / f"episode_{i}.hdf5", length=8 + i, seed=i, compress=compress) for i in (0, 1)
     ]
-    summary = convert(get_layout("aloha-hdf5"), source, tmp_path / "out", progress=False)
+    summary = convert(get_source_format("aloha-hdf5"), source, tmp_path / "out", progress=False)
     assert (summary.episodes, summary.frames, summary.cameras, summary.fps) == (
         2,
         17,
@@ -47,7 +47,7 @@ def test_compressed_frames_decode_whatever_the_order_of_compress_len(tmp_path, a
     """ALOHA's recorder writes /compress_len rows in its camera list's order, not the group's."""
     cameras = ("cam_low", "cam_high", "cam_left_wrist")
     _, _, decoded = aloha_episode(tmp_path / "episode_0.hdf5", length=4, compress=True, cameras=cameras)
-    convert(get_layout("aloha-hdf5"), tmp_path, dest, progress=False)
+    convert(get_source_format("aloha-hdf5"), tmp_path, dest, progress=False)
     dataset, _ = frames_of(dest)
     for camera in cameras:
         image = dataset[2][f"observation.images.{camera}"].permute(1, 2, 0).numpy() * 255
@@ -57,7 +57,13 @@ def test_compressed_frames_decode_whatever_the_order_of_compress_len(tmp_path, a
 def test_cameras_are_chosen_and_resized(tmp_path, aloha_episode):
     aloha_episode(tmp_path / "episode_0.hdf5", qvel=False)
     options = ConvertOptions(cameras=("cam_low",), image_size=(12, 16), task="hand the cube over")
-    convert(get_layout("aloha-hdf5"), tmp_path / "episode_0.hdf5", tmp_path / "out", options, progress=False)
+    convert(
+        get_source_format("aloha-hdf5"),
+        tmp_path / "episode_0.hdf5",
+        tmp_path / "out",
+        options,
+        progress=False,
+    )
     dataset, _ = frames_of(tmp_path / "out")
     assert [key for key in dataset.features if key.startswith("observation.images")] == [
         "observation.images.cam_low"
@@ -68,7 +74,7 @@ def test_cameras_are_chosen_and_resized(tmp_path, aloha_episode):
 
 def test_cameras_can_be_stored_as_videos(tmp_path, aloha_episode, dest):
     aloha_episode(tmp_path / "episode_0.hdf5", length=10, cameras=("cam_high",))
-    summary = convert(get_layout("aloha-hdf5"), tmp_path, dest, video=True, progress=False)
+    summary = convert(get_source_format("aloha-hdf5"), tmp_path, dest, video=True, progress=False)
     dataset = LeRobotDataset("local/out", root=dest, video_backend="pyav")
     assert summary.video and dataset.meta.video_keys == ["observation.images.cam_high"]
     assert dataset[9]["observation.images.cam_high"].shape == (3, 24, 32)

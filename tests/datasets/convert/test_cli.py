@@ -82,7 +82,7 @@ def test_ctrl_c_exits_130_with_one_line_and_leaves_no_dataset(tmp_path, aloha_ep
     assert not dest.exists() and not dest.with_name("out.partial").exists()
 
 
-def test_help_lists_the_layouts():
+def test_help_lists_the_formats():
     result = subprocess.run([str(BIN / "lerobot-meat-convert"), "--help"], capture_output=True, text=True)
     assert result.returncode == 0 and "aloha-hdf5" in result.stdout and "lite6-hdf5" in result.stdout
 

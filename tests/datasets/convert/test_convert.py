@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from lerobot_meat.datasets.convert import ConversionError, ConvertOptions, get_layout
+from lerobot_meat.datasets.convert import ConversionError, ConvertOptions, get_source_format
 from lerobot_meat.datasets.convert import convert as convert_module
 from lerobot_meat.datasets.convert.convert import convert
 
-ALOHA = get_layout("aloha-hdf5")
+ALOHA = get_source_format("aloha-hdf5")
 
 
 def break_file(path, edit):
@@ -96,7 +96,7 @@ def test_a_truncated_file_is_refused_naming_it(tmp_path, aloha_episode, dest):
 
 
 def test_lite6_vectors_must_be_7d_and_other_datasets_cameras(tmp_path, lite6_episode, dest):
-    lite6 = get_layout("lite6-hdf5")
+    lite6 = get_source_format("lite6-hdf5")
     for edit, message in [
         (replace("qpos", np.zeros((10, 6))), r"'qpos' has shape \(10, 6\); expected \(T, 7\)"),
         (
@@ -110,13 +110,13 @@ def test_lite6_vectors_must_be_7d_and_other_datasets_cameras(tmp_path, lite6_epi
             convert(lite6, tmp_path, dest, progress=False)
 
 
-def test_layouts_are_found_by_module():
-    from lerobot_meat.datasets.convert import layouts
+def test_formats_are_found_by_module():
+    from lerobot_meat.datasets.convert import source_formats
 
-    assert {"aloha-hdf5", "lite6-hdf5", "minari", "robomimic"} <= set(layouts())
-    assert list(layouts()) == sorted(layouts())
-    with pytest.raises(ValueError, match=r"layout must be one of \['aloha-hdf5', 'lite6-hdf5'"):
-        get_layout("rlds")
+    assert {"aloha-hdf5", "lite6-hdf5", "minari", "robomimic"} <= set(source_formats())
+    assert list(source_formats()) == sorted(source_formats())
+    with pytest.raises(ValueError, match=r"format must be one of \['aloha-hdf5', 'lite6-hdf5'"):
+        get_source_format("rlds")
 
 
 def test_an_existing_destination_is_kept_unless_overwrite(tmp_path, aloha_episode):

@@ -1,9 +1,9 @@
-"""The paper's Lite 6 HDF5 layout: action, qpos, qangl and one dataset per camera, at 20 Hz."""
+"""The paper's Lite 6 HDF5 format: action, qpos, qangl and one dataset per camera, at 20 Hz."""
 
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from lerobot_meat.datasets.convert import get_layout
+from lerobot_meat.datasets.convert import get_source_format
 from lerobot_meat.datasets.convert.convert import convert
 
 
@@ -13,7 +13,7 @@ def test_lite6_episodes_convert_with_qpos_as_state_and_qangl_kept(tmp_path, lite
     # Natural order: episode_2 comes before episode_10.
     second = lite6_episode(source / "episode_10.hdf5", length=6, seed=10)
     first = lite6_episode(source / "episode_2.hdf5", length=5, seed=2)
-    summary = convert(get_layout("lite6-hdf5"), source, tmp_path / "out", progress=False)
+    summary = convert(get_source_format("lite6-hdf5"), source, tmp_path / "out", progress=False)
     assert (summary.frames, summary.fps, summary.cameras) == (11, 20, ["top", "wrist"])
     dataset = LeRobotDataset("local/out", root=tmp_path / "out")
     frames = dataset.hf_dataset.with_format("numpy")

@@ -1,4 +1,4 @@
-"""The minari layout: a tiny D4RL-style Kitchen dataset, written here with Minari from scripted Kitchen steps
+"""The minari format: a tiny D4RL-style Kitchen dataset, written here with Minari from scripted Kitchen steps
 replayed in gymnasium-robotics' own FrankaKitchen-v1, converts state-only and with a re-rendered camera, with
 the env's observation layout and the subtask phases; missing, foreign and broken datasets are refused."""
 
@@ -21,7 +21,7 @@ from minari.data_collector.episode_buffer import EpisodeBuffer
 
 from helpers import TINY_POLICY_FLAGS
 from lerobot_meat.compat import tracking_off_flags
-from lerobot_meat.datasets.convert import ConversionError, ConvertOptions, get_layout
+from lerobot_meat.datasets.convert import ConversionError, ConvertOptions, get_source_format
 from lerobot_meat.datasets.convert.cli import main
 from lerobot_meat.datasets.convert.convert import convert
 from lerobot_meat.datasets.scripted.kitchen import run_scripted_kitchen_episode
@@ -119,7 +119,7 @@ def test_state_only_conversion_has_the_envs_observation_layout_and_subtask_phase
 ):
     root, episodes = kitchen
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
-    summary = convert(get_layout("minari"), Path(DATASET_ID), tmp_path / "out", progress=False)
+    summary = convert(get_source_format("minari"), Path(DATASET_ID), tmp_path / "out", progress=False)
     assert (summary.episodes, summary.frames, summary.cameras, summary.fps) == (2, 98, [], 12)
     dataset = load(tmp_path / "out")
     assert not dataset.meta.camera_keys
@@ -148,7 +148,7 @@ def test_a_camera_is_rerendered_from_the_recorded_states(tmp_path, kitchen, monk
     root, episodes = kitchen
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
     options = ConvertOptions(cameras=(CAMERA,), image_size=SIZE, max_episodes=1)
-    convert(get_layout("minari"), Path(DATASET_ID), tmp_path / "out", options, progress=False)
+    convert(get_source_format("minari"), Path(DATASET_ID), tmp_path / "out", options, progress=False)
     dataset = load(tmp_path / "out")
     key = f"observation.images.{CAMERA}"
     assert dataset.meta.features[key]["shape"] == (*SIZE, 3)
@@ -199,7 +199,9 @@ def test_a_dataset_of_another_env_is_refused_naming_the_kitchen(tmp_path, monkey
     minari.create_dataset_from_buffers("test/cartpole/random-v0", [buffer], env=env, algorithm_name="random",
                                        author="test", author_email="test", description="random")  # fmt: skip
     with pytest.raises(ConversionError, match="'CartPole-v1'.*converts FrankaKitchen-v1"):
-        convert(get_layout("minari"), Path("test/cartpole/random-v0"), tmp_path / "out", progress=False)
+        convert(
+            get_source_format("minari"), Path("test/cartpole/random-v0"), tmp_path / "out", progress=False
+        )
     assert not (tmp_path / "out").exists()
 
 
@@ -221,7 +223,7 @@ def test_broken_episodes_are_refused_naming_the_file_and_key(tmp_path, kitchen, 
     with h5py.File(copy / "data" / "main_data.hdf5", "a") as file:
         edit(file)
     with pytest.raises(ConversionError, match="main_data.hdf5") as error:
-        convert(get_layout("minari"), copy, tmp_path / "out", progress=False)
+        convert(get_source_format("minari"), copy, tmp_path / "out", progress=False)
     assert message in str(error.value)
     assert not (tmp_path / "out").exists()
 
@@ -229,8 +231,8 @@ def test_broken_episodes_are_refused_naming_the_file_and_key(tmp_path, kitchen, 
 def test_an_unknown_camera_is_refused_naming_the_kitchens_cameras(tmp_path, kitchen):
     root, _ = kitchen
     with pytest.raises(ConversionError, match="cameras \\['top'\\].*overview"):
-        convert(get_layout("minari"), root / DATASET_ID, tmp_path / "out", ConvertOptions(cameras=("top",)),
-                progress=False)  # fmt: skip
+        convert(get_source_format("minari"), root / DATASET_ID, tmp_path / "out",
+                ConvertOptions(cameras=("top",)), progress=False)  # fmt: skip
 
 
 @pytest.mark.slow

@@ -1,4 +1,4 @@
-"""The robomimic layout: files written here from short robosuite rollouts (states, actions, observations,
+"""The robomimic format: files written here from short robosuite rollouts (states, actions, observations,
 attributes, masks) convert with stored observations and with images re-rendered from the states; broken
 files are refused naming the file and the key; an interrupted conversion leaves nothing that loads."""
 

@@ -32,7 +32,7 @@ from lerobot_meat.experiments.executors.ray import (
     ctrl_c_flag,
     directory_lock,
 )
-from lerobot_meat.experiments.store import Layout
+from lerobot_meat.experiments.store import RunStore
 
 FAKE_CLIS_PATH = Path(__file__).with_name("fake_clis.py")
 
@@ -149,7 +149,7 @@ def test_the_plans_executor_section_is_used_and_the_flags_override_it(plan_dict)
     executor = make_executor(plan, build_parser().parse_args(["run", "plan.yaml"]))
     assert isinstance(executor, RayExecutor)
     assert (executor.cpus_per_run, executor.max_parallel, executor.address) == (2, 3, None)
-    job = Job(plan, plan.runs()[0], Layout(Path("/shared")))
+    job = Job(plan, plan.runs()[0], RunStore(Path("/shared")))
     assert executor._gpus(job) == 1.0  # a CUDA plan reserves a GPU per run unless told otherwise
     argv = ["run", "plan.yaml", "--max-parallel", "1", "--gpus-per-run", "0.5"]
     executor = make_executor(plan, build_parser().parse_args(argv))
@@ -224,10 +224,10 @@ class Bar:
 
 
 def test_the_bar_counts_a_job_as_running_once_a_worker_took_its_lock(tmp_path, plan_dict):
-    plan, layout = parse_plan(plan_dict), Layout(tmp_path)
-    started, waiting = (Job(plan, run, layout) for run in plan.runs())
+    plan, store = parse_plan(plan_dict), RunStore(tmp_path)
+    started, waiting = (Job(plan, run, store) for run in plan.runs())
     submitted = {started.id: time.time() - 10, waiting.id: time.time() - 10}
-    with directory_lock(layout.run_dir(started.run) / ".lock"):
+    with directory_lock(store.run_dir(started.run) / ".lock"):
         bar = Bar()
         RayExecutor._show(bar, {"done": 3, "failed": 1}, [started, waiting], submitted, held=2)
     assert bar.shown == {"done": 3, "failed": 1, "running": 1, "queued": 3}
@@ -235,8 +235,8 @@ def test_the_bar_counts_a_job_as_running_once_a_worker_took_its_lock(tmp_path, p
 
 def test_a_job_that_starts_from_another_runs_checkpoint_waits_for_that_run(tmp_path, plan_dict):
     plan_dict["models"]["meat"]["start_from"] = "act"
-    plan, layout = parse_plan(plan_dict), Layout(tmp_path)
-    act, meat = (Job(plan, run, layout) for run in plan.runs())
+    plan, store = parse_plan(plan_dict), RunStore(tmp_path)
+    act, meat = (Job(plan, run, store) for run in plan.runs())
     ready = deque([(meat, "dataset"), (act, "dataset")])
     unfinished = {act.id, meat.id}
     assert _take_startable(ready, unfinished) == (act, "dataset")

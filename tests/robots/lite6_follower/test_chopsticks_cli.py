@@ -152,7 +152,7 @@ def test_meat_trained_on_the_demos_is_deployed_and_scored_as_table4(demos, tmp_p
             "lerobot_meat.evaluation.trials_cli",
             "report",
             f"--log={log}",
-            "--layout=table4",
+            "--table=table4",
         ],
         tmp_path,
     )

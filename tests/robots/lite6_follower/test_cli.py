@@ -253,7 +253,9 @@ def test_lerobot_0_4s_async_robot_client_drives_the_simulated_arm_from_a_meat_po
         server.wait(timeout=60)
     served = server_log.read_text()
     assert "Policy type: meat" in served, served[-3000:]
-    # The follower's own count of the targets it tracked: the served actions reached the arm.
-    assert client.robot.tracking.samples >= 5 and client.robot.tracking.max_rad < TRACKING_TOLERANCE_RAD
+    # The follower's own count of the targets it tracked: the served actions reached the arm, each within the
+    # per-step clip of the safety layer (a target the arm had no tick to move toward yet sits at the clip).
+    tracking = client.robot.tracking
+    assert tracking.samples >= 5 and tracking.max_rad <= client.robot.config.max_relative_target + 1e-6
     request_ms = [float(ms) for ms in re.findall(r"Observation \d+ \| Total time: ([0-9.]+)ms", served)]
     assert request_ms and all(ms > 0 for ms in request_ms)

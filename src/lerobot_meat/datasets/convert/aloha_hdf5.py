@@ -1,4 +1,4 @@
-"""`aloha-hdf5`: the original ACT / ALOHA layout, one HDF5 file per episode.
+"""`aloha-hdf5`: the original ACT / ALOHA format, one HDF5 file per episode.
 
     /action                      (T, A) float   joint-space action
     /observations/qpos           (T, S) float   -> observation.state
@@ -20,7 +20,12 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_meat.datasets.convert.hdf5 import dataset, finite, h5py, open_hdf5, same_length
-from lerobot_meat.datasets.convert.layout import ConversionError, EpisodeInfo, Layout, vector_feature
+from lerobot_meat.datasets.convert.source_format import (
+    ConversionError,
+    EpisodeInfo,
+    SourceFormat,
+    vector_feature,
+)
 
 IMAGES = "observations/images"
 # Optional per-frame vectors beside qpos, and the LeRobot feature each becomes (LeRobot's own ALOHA datasets).
@@ -38,7 +43,7 @@ def _decode_jpeg(path: Path, camera: str, frame: int, buffer: np.ndarray) -> np.
     return image
 
 
-class AlohaHdf5(Layout):
+class AlohaHdf5(SourceFormat):
     name = "aloha-hdf5"
     description = (
         "ACT / ALOHA episodes: /action, /observations/{qpos,qvel,images/<cam>}, JPEG-compressed or not"
@@ -118,7 +123,7 @@ def write_episode(
     compress: bool = False,
     sim: bool = True,
 ) -> dict[str, np.ndarray]:
-    """Write one episode in this layout (as ACT's and ALOHA's recorders do), e.g. to export or for tests.
+    """Write one episode in this format (as ACT's and ALOHA's recorders do), e.g. to export or for tests.
 
     Args:
         action: (T, A); qpos, qvel: (T, S); images: camera -> (T, H, W, 3) uint8.

@@ -1,4 +1,4 @@
-"""`lerobot-meat-convert LAYOUT SRC DST`: demonstrations in another layout -> a LeRobotDataset."""
+"""`lerobot-meat-convert FORMAT SRC DST`: demonstrations in another format -> a LeRobotDataset."""
 
 import argparse
 import json
@@ -6,29 +6,33 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from lerobot_meat.datasets.convert import ConversionError, ConvertOptions, get_layout, layouts
+from lerobot_meat.datasets.convert import ConversionError, ConvertOptions, get_source_format, source_formats
 from lerobot_meat.datasets.convert.convert import convert
 
 
 def build_parser() -> argparse.ArgumentParser:
-    listing = "\n".join(f"  {name:<12} {layout.description}" for name, layout in layouts().items())
+    listing = "\n".join(
+        f"  {name:<12} {source_format.description}" for name, source_format in source_formats().items()
+    )
     parser = argparse.ArgumentParser(
         prog="lerobot-meat-convert",
         description="Convert demonstrations (one file per episode, or robomimic's one file of demos) into a "
         "LeRobotDataset for lerobot-train.",
-        epilog=f"layouts:\n{listing}\n\nSRC is one episode file or a folder of them (natural order: "
+        epilog=f"formats:\n{listing}\n\nSRC is one episode file or a folder of them (natural order: "
         "episode_2 before episode_10); a robomimic SRC is its one HDF5 file of demos (docs/robomimic.md). "
         "A minari SRC is a dataset id (D4RL/kitchen/complete-v2) or a dataset folder (docs/kitchen.md). "
-        "docs/converters.md has the layouts in full.\n\nexit status: 0 when DST is written; 2 for bad "
+        "docs/converters.md has the formats in full.\n\nexit status: 0 when DST is written; 2 for bad "
         "source data, a bad flag, or a DST that exists (without --overwrite), overlaps SRC or is not a "
         "LeRobotDataset; 130 on Ctrl-C (no DST is left, and an existing one is kept).",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("layout", choices=list(layouts()), help="the source layout (see below)")
+    parser.add_argument(
+        "format", metavar="FORMAT", choices=list(source_formats()), help="the source format (see below)"
+    )
     parser.add_argument("source", type=Path, help="an episode file or a folder of episode files")
     parser.add_argument("destination", type=Path, help="the LeRobotDataset root to write")
     parser.add_argument("--dataset.repo_id", dest="repo_id", default=None, help="default: local/<DST name>")
-    parser.add_argument("--fps", type=int, default=None, help="the source's rate (default: the layout's)")
+    parser.add_argument("--fps", type=int, default=None, help="the source's rate (default: the format's)")
     parser.add_argument(
         "--cameras", default=None, help="comma-separated cameras to keep (default: all); none"
     )
@@ -94,7 +98,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     options = options_from_args(args, parser)
     try:
         summary = convert(
-            get_layout(args.layout),
+            get_source_format(args.format),
             args.source,
             args.destination,
             options,

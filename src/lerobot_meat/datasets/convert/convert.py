@@ -1,4 +1,4 @@
-"""Convert episode files of any registered layout into one LeRobotDataset.
+"""Convert episode files of any registered format into one LeRobotDataset.
 
 Every episode file is checked first (structure, lengths, NaNs, the same cameras and sizes in every episode),
 so bad input is refused before anything is written; then the frames are written through
@@ -14,7 +14,12 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from lerobot_meat.datasets.convert.layout import ConversionError, ConvertOptions, EpisodeInfo, Layout
+from lerobot_meat.datasets.convert.source_format import (
+    ConversionError,
+    ConvertOptions,
+    EpisodeInfo,
+    SourceFormat,
+)
 from lerobot_meat.datasets.writing import writing_dataset
 from lerobot_meat.observation import IMAGE_KEY_PREFIX
 from lerobot_meat.outputs import DATASET, check_destination
@@ -24,7 +29,7 @@ from lerobot_meat.outputs import DATASET, check_destination
 class ConversionSummary:
     """What a conversion wrote, and how fast."""
 
-    layout: str
+    source_format: str
     source: str
     destination: str
     repo_id: str
@@ -80,9 +85,11 @@ def _resize(image: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
     return cv2.resize(image, (size[1], size[0]), interpolation=cv2.INTER_AREA)
 
 
-def _episode_frames(layout: Layout, info: EpisodeInfo, cameras: tuple[str, ...], size) -> Iterator[dict]:
+def _episode_frames(
+    source_format: SourceFormat, info: EpisodeInfo, cameras: tuple[str, ...], size
+) -> Iterator[dict]:
     try:
-        for frame in layout.frames(info, cameras):
+        for frame in source_format.frames(info, cameras):
             for camera in cameras:
                 frame[IMAGE_KEY_PREFIX + camera] = _resize(frame.pop(camera), size)
             yield frame
@@ -91,19 +98,21 @@ def _episode_frames(layout: Layout, info: EpisodeInfo, cameras: tuple[str, ...],
 
 
 def _read_ahead(
-    layout: Layout, infos: Sequence[EpisodeInfo], cameras: tuple[str, ...], size, workers: int
+    source_format: SourceFormat, infos: Sequence[EpisodeInfo], cameras: tuple[str, ...], size, workers: int
 ) -> Iterator[Iterator[dict]]:
     """Each episode's frames, in order; with `workers`, that many episodes are read and decoded ahead in
     threads (HDF5 reads, JPEG decoding and resizing): up to `workers` + 1 decoded episodes are in memory."""
     if workers <= 0:
         for info in infos:
-            yield _episode_frames(layout, info, cameras, size)
+            yield _episode_frames(source_format, info, cameras, size)
         return
     pool = ThreadPoolExecutor(max_workers=workers)
     try:
         pending: list[Future] = []
         for info in infos:
-            pending.append(pool.submit(lambda info=info: list(_episode_frames(layout, info, cameras, size))))
+            pending.append(
+                pool.submit(lambda info=info: list(_episode_frames(source_format, info, cameras, size)))
+            )
             if len(pending) > workers:
                 yield iter(pending.pop(0).result())
         for future in pending:
@@ -114,7 +123,7 @@ def _read_ahead(
 
 
 def convert(
-    layout: Layout,
+    source_format: SourceFormat,
     source: Path,
     destination: Path,
     options: ConvertOptions | None = None,
@@ -140,17 +149,17 @@ def convert(
     options = options or ConvertOptions()
     destination = Path(destination)
     check_destination(destination, DATASET, overwrite, inputs=(source, options.minari_root))
-    paths = layout.find_episodes(source)
+    paths = source_format.find_episodes(source)
     infos = [
         info
         for path in tqdm(paths, desc="checking", unit="file", disable=not progress)
-        for info in layout.episodes(path, options)
+        for info in source_format.episodes(path, options)
     ][: options.max_episodes]
     if not infos:
         raise ConversionError(f"{source}: no episodes to convert")
     cameras = check_episodes(infos, options.cameras, resized=options.image_size is not None)
     size = options.image_size
-    features = layout.features(infos[0])
+    features = source_format.features(infos[0])
     for camera in cameras:
         height, width = size or infos[0].cameras[camera][:2]
         features[IMAGE_KEY_PREFIX + camera] = {
@@ -158,19 +167,25 @@ def convert(
             "shape": (height, width, 3),
             "names": ["height", "width", "channels"],
         }
-    fps = options.fps or layout.default_fps
-    task = options.task or layout.default_task(source)
+    fps = options.fps or source_format.default_fps
+    task = options.task or source_format.default_task(source)
     repo_id = repo_id or f"local/{destination.name}"
     total = sum(info.length for info in infos)
     with (
         writing_dataset(
-            destination, repo_id, fps, features, layout.robot_type, video, image_writer_threads=num_workers
+            destination,
+            repo_id,
+            fps,
+            features,
+            source_format.robot_type,
+            video,
+            image_writer_threads=num_workers,
         ) as dataset,
         tqdm(
             total=total, desc=f"converting {len(infos)} episodes", unit="frame", disable=not progress
         ) as bar,
     ):
-        for index, frames in enumerate(_read_ahead(layout, infos, cameras, size, num_workers)):
+        for index, frames in enumerate(_read_ahead(source_format, infos, cameras, size, num_workers)):
             for frame in frames:
                 dataset.add_frame({**frame, "task": task})
                 bar.update()
@@ -178,7 +193,7 @@ def convert(
             dataset.save_episode()
     first_size = (size or infos[0].cameras[cameras[0]][:2]) if cameras else None
     return ConversionSummary(
-        layout=layout.name,
+        source_format=source_format.name,
         source=str(source),
         destination=str(destination),
         repo_id=repo_id,

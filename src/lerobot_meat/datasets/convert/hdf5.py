@@ -4,7 +4,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_meat.datasets.convert.layout import ConversionError
+from lerobot_meat.datasets.convert.source_format import ConversionError
 
 try:
     import h5py
@@ -27,7 +27,7 @@ def dataset(file: "h5py.File", name: str, ndim: int, kind: str) -> "h5py.Dataset
     node = file.get(name)
     if not isinstance(node, h5py.Dataset):
         found = "missing" if node is None else "a group"
-        raise ConversionError(f"{file.filename}: dataset '{name}' is {found}; the layout needs it")
+        raise ConversionError(f"{file.filename}: dataset '{name}' is {found}; the format needs it")
     if node.ndim != ndim:
         raise ConversionError(f"{file.filename}: '{name}' has shape {node.shape}; expected {ndim} dimensions")
     if node.dtype.kind not in kind:

@@ -14,13 +14,18 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_meat.datasets.convert.hdf5 import dataset, finite, h5py, open_hdf5, same_length
-from lerobot_meat.datasets.convert.layout import ConversionError, EpisodeInfo, Layout, vector_feature
+from lerobot_meat.datasets.convert.source_format import (
+    ConversionError,
+    EpisodeInfo,
+    SourceFormat,
+    vector_feature,
+)
 
 VECTORS = {"action": "action", "qpos": "observation.state", "qangl": "qangl"}  # dataset -> feature
 NAMES = [f"joint{i}" for i in range(1, 7)] + ["gripper"]
 
 
-class Lite6Hdf5(Layout):
+class Lite6Hdf5(SourceFormat):
     name = "lite6-hdf5"
     description = (
         "the paper's Lite 6 episodes: /action, /qpos, /qangl and one (T, H, W, 3) dataset per camera"
@@ -70,7 +75,7 @@ class Lite6Hdf5(Layout):
 def write_episode(
     path: Path, action: np.ndarray, qpos: np.ndarray, qangl: np.ndarray, images: dict[str, np.ndarray]
 ) -> None:
-    """Write one episode in this layout: (T, 7) vectors and camera -> (T, H, W, 3) uint8 frames."""
+    """Write one episode in this format: (T, 7) vectors and camera -> (T, H, W, 3) uint8 frames."""
     with h5py.File(path, "w") as file:
         for name, values in (("action", action), ("qpos", qpos), ("qangl", qangl)):
             file.create_dataset(name, data=values)

@@ -30,7 +30,12 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_meat.datasets.convert.hdf5 import open_hdf5
-from lerobot_meat.datasets.convert.layout import ConversionError, ConvertOptions, EpisodeInfo, Layout
+from lerobot_meat.datasets.convert.source_format import (
+    ConversionError,
+    ConvertOptions,
+    EpisodeInfo,
+    SourceFormat,
+)
 from lerobot_meat.extras import missing_extra
 from lerobot_meat.observation import ENV_STATE_KEY, STATE_KEY, ObservationSpec
 from lerobot_meat.tasks import (
@@ -122,7 +127,7 @@ def _tasks(data: Path, env_spec) -> tuple[str, ...]:
     env_id = None if env_spec is None else env_spec.id
     if env_id is None or env_id.split("/")[-1] != KITCHEN_ENV_ID:
         raise ConversionError(
-            f"{data / 'metadata.json'}: a dataset of env {env_id!r}; the minari layout converts "
+            f"{data / 'metadata.json'}: a dataset of env {env_id!r}; the minari format converts "
             f"{KITCHEN_ENV_ID} datasets ({', '.join(D4RL_KITCHEN)})"
         )
     try:
@@ -162,7 +167,7 @@ def _completion_steps(episode, path: Path, tasks: tuple[str, ...]) -> dict[str, 
     return steps
 
 
-class MinariKitchen(Layout):
+class MinariKitchen(SourceFormat):
     name = "minari"
     description = "Minari's D4RL/kitchen/* datasets (an id under --minari-root, or a dataset folder)"
     default_fps = get_task(TASK).fps
@@ -181,7 +186,7 @@ class MinariKitchen(Layout):
 
     def episodes(self, path: Path, options: ConvertOptions) -> list[MinariEpisode]:
         if options.filter_key is not None:
-            raise ConversionError(f"{path}: the {self.name} layout has no filter keys")
+            raise ConversionError(f"{path}: the {self.name} format has no filter keys")
         data = resolve(path, options)
         minari = _minari()
         file = data / DATA_FILE

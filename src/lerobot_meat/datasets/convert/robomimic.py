@@ -30,11 +30,11 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_meat.datasets.convert.hdf5 import dataset, finite, h5py, open_hdf5, same_length
-from lerobot_meat.datasets.convert.layout import (
+from lerobot_meat.datasets.convert.source_format import (
     ConversionError,
     ConvertOptions,
     EpisodeInfo,
-    Layout,
+    SourceFormat,
     natural_key,
     vector_feature,
 )
@@ -131,7 +131,7 @@ def _low_dim_keys(task: TaskSpec) -> list[str]:
     return [f"robot{arm}_{key}" for arm in range(arms) for key in ROBOMIMIC_STATE_KEYS]
 
 
-class RobomimicHdf5(Layout):
+class RobomimicHdf5(SourceFormat):
     name = "robomimic"
     description = "robomimic datasets: data/demo_N/{actions,states,obs/*}; images re-rendered from states"
     default_fps = 20
@@ -330,7 +330,7 @@ class RobomimicHdf5(Layout):
 
 @dataclass
 class Demo:
-    """One demo to write in this layout (see `write_file`).
+    """One demo to write in this format (see `write_file`).
 
     Attributes:
         actions: (T, A); states: (T, D) flattened MuJoCo states; model_file: the scene's XML.
@@ -347,7 +347,7 @@ class Demo:
 def write_file(
     path: Path, env_name: str, demos: dict[str, Demo], masks: dict[str, list[str]], env_version: str = "1.5.1"
 ) -> None:
-    """Write demos in robomimic's layout (as robomimic's `dataset_states_to_obs` does), e.g. for tests."""
+    """Write demos in robomimic's format (as robomimic's `dataset_states_to_obs` does), e.g. for tests."""
     with h5py.File(path, "w") as file:
         data = file.create_group("data")
         env_args = {"env_name": env_name, "env_version": env_version, "type": 1, "env_kwargs": {}}

@@ -3,7 +3,7 @@
 A `Job` is one (task, model, seed) run of a plan. Executors decide where and in what order jobs run; the
 work itself is the same everywhere:
 
-- `record_dataset(plan, layout, task, runner)` records a task's scripted dataset (once, before that task's
+- `record_dataset(plan, store, task, runner)` records a task's scripted dataset (once, before that task's
   jobs; skipped when it exists),
 - `run_job(job, dataset, runner)` runs the job's stages (train, eval, routing), each skipped when its output
   is complete, and writes the run's `status.json`.
@@ -31,8 +31,8 @@ from lerobot_meat.experiments.stages import (
 )
 from lerobot_meat.experiments.store import (
     DatasetStatus,
-    Layout,
     RunStatus,
+    RunStore,
     now,
     read_run_status,
     write_dataset_status,
@@ -68,25 +68,25 @@ def dataset_summary(path) -> dict:
 
 @dataclass(frozen=True)
 class Job:
-    """One (task, model, seed) run of a plan, with the output layout it writes to."""
+    """One (task, model, seed) run of a plan, with the output store it writes to."""
 
     plan: Plan
     run: Run
-    layout: Layout
+    store: RunStore
 
     @property
     def id(self) -> str:
         return self.run.id
 
 
-def record_dataset(plan: Plan, layout: Layout, task: str, runner: CommandRunner) -> DatasetStatus:
+def record_dataset(plan: Plan, store: RunStore, task: str, runner: CommandRunner) -> DatasetStatus:
     """Record (or convert) the task's dataset, and its held-out episodes when the plan measures chunk errors,
     unless they are complete; returns (and writes) its status."""
-    stages = dataset_stages(plan, layout, task)
+    stages = dataset_stages(plan, store, task)
     main = stages[0]
     if all(stage.is_complete() for stage in stages):
         return DatasetStatus(task, "done", skipped=True, **dataset_summary(main.output))
-    logs = layout.dataset_logs(task)
+    logs = store.dataset_logs(task)
     logs.mkdir(parents=True, exist_ok=True)
     (logs / "command.txt").write_text("".join(shlex.join(stage.command) + "\n" for stage in stages))
     started = now()
@@ -103,7 +103,7 @@ def record_dataset(plan: Plan, layout: Layout, task: str, runner: CommandRunner)
     except STAGE_FAILURES as error:
         status = DatasetStatus(task, "failed", main.command, started, error=str(error))
     status.finished_at = now()
-    write_dataset_status(layout, status)
+    write_dataset_status(store, status)
     return status
 
 
@@ -112,15 +112,15 @@ def run_job(job: Job, dataset: DatasetStatus, runner: CommandRunner) -> RunStatu
 
     A failed `dataset` fails the job at stage "dataset" without running anything.
     """
-    plan, run, layout = job.plan, job.run, job.layout
-    directory = layout.run_dir(run)
+    plan, run, store = job.plan, job.run, job.store
+    directory = store.run_dir(run)
     directory.mkdir(parents=True, exist_ok=True)
-    stages = run_stages(plan, layout, run)
+    stages = run_stages(plan, store, run)
     write_json(
         directory / "commands.json",
         {stage.name: {"argv": stage.command, "shell": shlex.join(stage.command)} for stage in stages},
     )
-    previous = read_run_status(layout, run)
+    previous = read_run_status(store, run)
     status = RunStatus(
         run=run.id,
         status="failed",
@@ -147,7 +147,7 @@ def run_job(job: Job, dataset: DatasetStatus, runner: CommandRunner) -> RunStatu
     except STAGE_FAILURES as error:
         status.failed_stage, status.error = current, str(error)
     status.finished_at = now()
-    write_run_status(layout, run, status)
+    write_run_status(store, run, status)
     return status
 
 

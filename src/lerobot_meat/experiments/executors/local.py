@@ -39,9 +39,9 @@ class LocalExecutor(Executor):
             task = job.run.task
             if task not in datasets:
                 # Once per task and call: a recording that failed is not retried for every run.
-                datasets[task] = record_dataset(job.plan, job.layout, task, self.runner)
+                datasets[task] = record_dataset(job.plan, job.store, task, self.runner)
                 self.log(dataset_line(datasets[task]))
             status = run_job(job, datasets[task], self.runner)
             if not status.done:
-                self.log(f"{job.id}: FAILED at {status.failed_stage} (see {job.layout.run_dir(job.run)})")
+                self.log(f"{job.id}: FAILED at {status.failed_stage} (see {job.store.run_dir(job.run)})")
             yield status

@@ -184,10 +184,10 @@ def record_task(
 ) -> DatasetStatus:
     """A Ray task: record `task`'s dataset under its lock. A second driver waits as long as the recording
     (or conversion) holding it takes, then finds the dataset complete."""
-    plan, layout = job.plan, job.layout
+    plan, store = job.plan, job.store
     try:
-        with directory_lock(layout.dataset_status(task).with_name(f"{task}{LOCK_NAME}"), lock_wait_s) as fd:
-            return record_dataset(plan, layout, task, runner_factory(fd))
+        with directory_lock(store.dataset_status(task).with_name(f"{task}{LOCK_NAME}"), lock_wait_s) as fd:
+            return record_dataset(plan, store, task, runner_factory(fd))
     except LockTimeoutError as error:
         return DatasetStatus(task, "failed", error=str(error))  # not written: the lock holder owns it
 
@@ -200,10 +200,10 @@ def job_task(
 ) -> RunStatus:
     """A Ray task: `run_job` under the run directory's lock; a run another attempt finished meanwhile is
     returned as it is."""
-    directory = job.layout.run_dir(job.run)
+    directory = job.store.run_dir(job.run)
     try:
         with directory_lock(directory / LOCK_NAME, lock_wait_s) as fd:
-            previous = read_run_status(job.layout, job.run)
+            previous = read_run_status(job.store, job.run)
             if previous is not None and previous.done:
                 previous.skipped = True
                 return previous
@@ -326,7 +326,7 @@ class RayExecutor(Executor):
     def run(self, jobs: Sequence[Job]) -> Iterator[RunStatus]:
         if not jobs:
             return
-        check_output_dir(jobs[0].layout.root)
+        check_output_dir(jobs[0].store.root)
         ray = self.ray
         started_here = not ray.is_initialized()
         if started_here:
@@ -420,7 +420,7 @@ class RayExecutor(Executor):
         started = 0
         for job in jobs:
             with suppress(OSError):
-                lock = job.layout.run_dir(job.run) / LOCK_NAME
+                lock = job.store.run_dir(job.run) / LOCK_NAME
                 started += lock.stat().st_mtime >= submitted[job.id] - 1  # 1 s of file-system clock slack
         bar.set_postfix(counts, running=started, queued=len(jobs) - started + held)
 
@@ -441,7 +441,7 @@ class RayExecutor(Executor):
             return _unrecorded_failure(job, "ray", f"the job's Ray task failed: {error}")
 
     def _log_job(self, job: Job, status: RunStatus) -> None:
-        where = job.layout.run_dir(job.run)
+        where = job.store.run_dir(job.run)
         if status.done:
             took = sum(status.durations_s.values())
             self.log(f"{job.id}: done in {took:.0f} s ({', '.join(status.durations_s) or 'all skipped'})")

@@ -1,7 +1,7 @@
-"""What a source layout is: how to find its episode files, check them, describe and read their frames.
+"""What a source format is: how to find its episode files, check them, describe and read their frames.
 
-A layout module subclasses `Layout`; `convert.convert` does the rest (checks across episodes, features of the
-images, the LeRobotDataset writing), so adding a layout is one module (found by `layouts()`).
+A format's module subclasses `SourceFormat`; `convert.convert` does the rest (checks across episodes,
+features of the images, the LeRobotDataset writing), so adding a format is one module (`source_formats()`).
 """
 
 import abc
@@ -36,17 +36,17 @@ class EpisodeInfo:
 
 @dataclass(frozen=True)
 class ConvertOptions:
-    """How to convert, whatever the layout.
+    """How to convert, whatever the format.
 
     Attributes:
         cameras: Cameras to keep, in this order; None keeps every camera of the source.
         image_size: (H, W) to resize every camera to; None keeps the stored size.
-        fps: Frames per second of the source; None means the layout's default.
-        task: The task string of every frame; None means the layout's default for the source.
+        fps: Frames per second of the source; None means the format's default.
+        task: The task string of every frame; None means the format's default for the source.
         max_episodes: Convert only the first this many episodes (in the source's order); None: all.
         filter_key: Convert only the episodes a file's named subset lists (robomimic's `mask/<key>`).
-        environment_state: Write the object state as `observation.environment_state` where the layout has it.
-        minari_root: The local Minari root that dataset ids are looked up under (the minari layout); None:
+        environment_state: Write the object state as `observation.environment_state` where the format has it.
+        minari_root: The local Minari root that dataset ids are looked up under (the minari format); None:
             `MINARI_DATASETS_PATH`, else Minari's default.
     """
 
@@ -71,8 +71,8 @@ def natural_key(path: Path) -> list:
     return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)]
 
 
-class Layout(abc.ABC):
-    """One on-disk layout of demonstrations (one file per episode)."""
+class SourceFormat(abc.ABC):
+    """One on-disk format of demonstrations (one file per episode)."""
 
     name: str
     description: str
@@ -101,14 +101,14 @@ class Layout(abc.ABC):
 
     def inspect(self, path: Path) -> EpisodeInfo:
         """Open and check one episode file without reading its images; `ConversionError` if it is bad."""
-        raise NotImplementedError(f"the {self.name} layout implements `episodes`, not `inspect`")
+        raise NotImplementedError(f"the {self.name} format implements `episodes`, not `inspect`")
 
     def episodes(self, path: Path, options: ConvertOptions) -> list[EpisodeInfo]:
-        """The checked episodes of one source file: one per file unless a layout stores several (then it
+        """The checked episodes of one source file: one per file unless a format stores several (then it
         overrides this, and may use `options` to select them)."""
         if options.filter_key is not None:
             raise ConversionError(
-                f"{path}: the {self.name} layout has no filter keys (got {options.filter_key!r})"
+                f"{path}: the {self.name} format has no filter keys (got {options.filter_key!r})"
             )
         return [self.inspect(path)]
 
