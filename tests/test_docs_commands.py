@@ -29,7 +29,7 @@ else:  # pytest's own dependency before 3.11
     import tomli as tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
-DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), *sorted((ROOT / "docs").glob("*/*.md"))]
 SCRIPTS: dict[str, str] = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
 PREFIX = "lerobot-meat-"
 FENCE = re.compile(r"^\s*(`{3,}|~{3,})")
