@@ -11,7 +11,8 @@ LINK = re.compile(r"\]\(([^)#\s]+)(#[^)]*)?\)")
 
 
 def relative_links(page: Path) -> list[str]:
-    return [m.group(1) for m in LINK.finditer(page.read_text()) if not m.group(1).startswith(("http", "mailto:"))]
+    links = [match.group(1) for match in LINK.finditer(page.read_text())]
+    return [link for link in links if not link.startswith(("http", "mailto:"))]
 
 
 @pytest.mark.parametrize("page", PAGES, ids=[str(page.relative_to(ROOT)) for page in PAGES])
