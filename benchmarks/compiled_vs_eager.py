@@ -1,0 +1,199 @@
+"""Eager against `torch.compile` (inductor) for MEAT, ACT and the FLOP-matched dense ACT, on this machine.
+
+Per model, two copies with the same weights: one eager, one whose `predict_action_chunk` (what LeRobot 0.7's
+`--use_torch_compile` compiles, and what `select_action` calls) and training `forward` are compiled. Timed,
+interleaved eager / compiled in every repetition, after untimed warm-up calls (the compiles happen there):
+
+- `predict_action_chunk` at batch 1 (a whole chunk: what plain chunking pays once per `chunk_size` steps);
+- `select_action` with temporal ensembling (a query every step, as the paper deploys), per step;
+- a training step at `--batch-size`: forward + backward + fused AdamW step + `zero_grad`.
+
+The transformer has the paper's dims (bench defaults); the camera size is a flag, since training at 480x640
+with batch 8 is slow on a CPU. Medians over the repetitions, ratios compiled / eager and MEAT / dense ACT.
+
+    python benchmarks/compiled_vs_eager.py --threads 1 --repetitions 5 --output /tmp/compiled_vs_eager.json
+    python benchmarks/compiled_vs_eager.py --quick      # tiny dims: checks the script, numbers meaningless
+"""
+
+import argparse
+import copy
+import json
+import platform
+import statistics
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import torch
+from torch._dynamo.utils import counters as dynamo_counters
+
+from lerobot_meat.bench.models import build_policy, make_inputs, make_optimizer
+from lerobot_meat.bench.settings import BenchmarkSettings, quick_settings
+
+MODELS = ("meat", "act", "dense_act")
+FIGURES = ("chunk_ms", "select_action_ms", "train_step_ms")
+
+
+def timed_ms(fn) -> float:
+    start = time.perf_counter()
+    fn()
+    return (time.perf_counter() - start) * 1e3
+
+
+class Variant:
+    """One policy copy (eager or compiled) with its inputs and optimizer."""
+
+    def __init__(self, policy, inputs, settings: BenchmarkSettings, compiled: bool):
+        self.policy, self.inputs = policy, inputs
+        if compiled:
+            # Instance attributes shadow the methods: `select_action` then calls the compiled chunk.
+            policy.predict_action_chunk = torch.compile(policy.predict_action_chunk)
+            policy.forward = torch.compile(policy.forward)
+        self.optimizer = make_optimizer(policy, settings.optimizer)
+
+    @torch.no_grad()
+    def chunk(self) -> None:
+        self.policy.eval()
+        self.policy.predict_action_chunk(self.inputs.observation)
+
+    @torch.no_grad()
+    def select_action(self, steps: int) -> list[float]:
+        self.policy.eval()
+        self.policy.reset()
+        return [
+            timed_ms(lambda: self.policy.select_action(dict(self.inputs.observation))) for _ in range(steps)
+        ]
+
+    def train_step(self) -> None:
+        self.policy.train()
+        loss, _ = self.policy.forward(self.inputs.act_batch)
+        loss.backward()
+        self.optimizer.step()
+        self.optimizer.zero_grad(set_to_none=True)
+
+
+def measure(model: str, settings: BenchmarkSettings, repetitions: int, select_steps: int) -> dict:
+    eager_policy = build_policy(model, settings)
+    compiled_policy = copy.deepcopy(eager_policy)
+    inputs = make_inputs(settings, n_obs_steps=1, horizon=settings.chunk_size)
+    variants = {
+        "eager": Variant(eager_policy, inputs, settings, compiled=False),
+        "compiled": Variant(compiled_policy, inputs, settings, compiled=True),
+    }
+    warm_up_s = {}
+    for name, variant in variants.items():  # untimed: the compiles, the allocator, the optimizer state
+        start = time.perf_counter()
+        variant.chunk()
+        variant.select_action(2)
+        variant.train_step()
+        variant.train_step()
+        warm_up_s[name] = time.perf_counter() - start
+    samples = {name: {figure: [] for figure in FIGURES} for name in variants}
+    graphs_before = dynamo_counters["stats"]["unique_graphs"]
+    for repetition in range(repetitions):
+        order = list(variants) if repetition % 2 == 0 else list(variants)[::-1]
+        for name in order:
+            variant = variants[name]
+            samples[name]["chunk_ms"].append(timed_ms(variant.chunk))
+            samples[name]["select_action_ms"].append(statistics.median(variant.select_action(select_steps)))
+            samples[name]["train_step_ms"].append(timed_ms(variant.train_step))
+    medians = {
+        name: {f: statistics.median(v) for f, v in figures.items()} for name, figures in samples.items()
+    }
+    # Graphs dynamo compiled while timing: 0 means no recompiles across calls of the same shapes.
+    compiled_while_timing = dynamo_counters["stats"]["unique_graphs"] - graphs_before
+    return {
+        "warm_up_s": warm_up_s,
+        "compiled_while_timing": compiled_while_timing,
+        "median": medians,
+        "samples": samples,
+    }
+
+
+def markdown(results: dict[str, dict]) -> str:
+    lines = [
+        "| model | mode | chunk (ms) | select_action, ensembling (ms/step) | training step (ms) |",
+        "|---|---|---|---|---|",
+    ]
+    for model, result in results.items():
+        for mode in ("eager", "compiled"):
+            m = result["median"][mode]
+            lines.append(
+                f"| {model} | {mode} | {m['chunk_ms']:.1f} | {m['select_action_ms']:.1f} | "
+                f"{m['train_step_ms']:.1f} |"
+            )
+    warm_ups = ", ".join(
+        f"{model} {r['warm_up_s']['compiled']:.0f} s (eager {r['warm_up_s']['eager']:.0f} s), "
+        f"{r['compiled_while_timing']} graphs compiled while timing"
+        for model, r in results.items()
+    )
+    lines += ["", f"Warm-up with the compiles: {warm_ups}."]
+    lines += ["", "| ratio | chunk | select_action | training step |", "|---|---|---|---|"]
+    for model, result in results.items():
+        e, c = result["median"]["eager"], result["median"]["compiled"]
+        lines.append(
+            f"| {model} compiled / eager | " + " | ".join(f"{c[f] / e[f]:.2f}" for f in FIGURES) + " |"
+        )
+    if "meat" in results and "dense_act" in results:
+        for mode in ("eager", "compiled"):
+            meat, dense = results["meat"]["median"][mode], results["dense_act"]["median"][mode]
+            ratios = " | ".join(f"{meat[f] / dense[f]:.2f}" for f in FIGURES)
+            lines.append(f"| MEAT / dense ACT, {mode} | {ratios} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--models", nargs="+", default=list(MODELS), choices=MODELS)
+    parser.add_argument("--repetitions", type=int, default=5)
+    parser.add_argument("--select-steps", type=int, default=4, help="select_action steps per repetition")
+    parser.add_argument("--batch-size", type=int, default=8, help="training step batch")
+    parser.add_argument("--image-height", type=int, default=96)
+    parser.add_argument("--image-width", type=int, default=128)
+    parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument("--quick", action="store_true", help="tiny dims: checks the script only")
+    parser.add_argument("--output", type=Path, default=None, help="also write the medians and samples here")
+    args = parser.parse_args()
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
+    base = quick_settings() if args.quick else BenchmarkSettings()
+    settings = replace(
+        base,
+        batch_size=args.batch_size,
+        image_size=base.image_size if args.quick else (args.image_height, args.image_width),
+        threads=args.threads,
+    )
+    results = {}
+    for model in args.models:
+        print(f"{model}: building, compiling and timing ...", flush=True)
+        results[model] = measure(model, settings, args.repetitions, args.select_steps)
+    table = markdown(results)
+    print(table)
+    if args.output is not None:
+        record = {
+            "settings": {
+                "image_size": settings.image_size,
+                "batch_size": settings.batch_size,
+                "chunk_size": settings.chunk_size,
+                "transformer_dims": settings.transformer_dims,
+                "moe": settings.moe,
+                "threads": torch.get_num_threads(),
+                "repetitions": args.repetitions,
+                "select_steps": args.select_steps,
+                "quick": args.quick,
+            },
+            "environment": {
+                "torch": torch.__version__,
+                "python": platform.python_version(),
+                "machine": platform.processor() or platform.machine(),
+            },
+            "results": results,
+            "markdown": table,
+        }
+        args.output.write_text(json.dumps(record, indent=2))
+
+
+if __name__ == "__main__":
+    main()
