@@ -42,7 +42,6 @@ def check_flags(field_name: str, flags: Mapping[str, Any]) -> None:
             )
 
 
-# --- sections ---------------------------------------------------------------------------------------------
 @dataclass
 class DatasetSpec:
     """`dataset:` the demonstrations of each task: recorded once by `lerobot-meat-scripted`, or converted
