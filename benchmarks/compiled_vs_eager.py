@@ -12,6 +12,7 @@ The transformer has the paper's dims (bench defaults); the camera size is a flag
 with batch 8 is slow on a CPU. Medians over the repetitions, ratios compiled / eager and MEAT / dense ACT.
 
     python benchmarks/compiled_vs_eager.py --threads 1 --repetitions 5 --output /tmp/compiled_vs_eager.json
+    python benchmarks/compiled_vs_eager.py --models meat --meat-dispatch sorted   # the compiled MEAT sorted
     python benchmarks/compiled_vs_eager.py --quick      # tiny dims: checks the script, numbers meaningless
 """
 
@@ -29,6 +30,7 @@ from torch._dynamo.utils import counters as dynamo_counters
 
 from lerobot_meat.bench.models import build_policy, make_inputs, make_optimizer
 from lerobot_meat.bench.settings import BenchmarkSettings, quick_settings
+from lerobot_meat.moe import DISPATCHES
 
 MODELS = ("meat", "act", "dense_act")
 FIGURES = ("chunk_ms", "select_action_ms", "train_step_ms")
@@ -72,9 +74,14 @@ class Variant:
         self.optimizer.zero_grad(set_to_none=True)
 
 
-def measure(model: str, settings: BenchmarkSettings, repetitions: int, select_steps: int) -> dict:
+def measure(
+    model: str, settings: BenchmarkSettings, repetitions: int, select_steps: int, meat_dispatch: str
+) -> dict:
     eager_policy = build_policy(model, settings)
     compiled_policy = copy.deepcopy(eager_policy)
+    if model == "meat":  # the compiled copy's dispatch ("auto": "dense" when traced; see lerobot_meat.moe)
+        for moe in compiled_policy.moe_modules():
+            moe.dispatch = meat_dispatch
     inputs = make_inputs(settings, n_obs_steps=1, horizon=settings.chunk_size)
     variants = {
         "eager": Variant(eager_policy, inputs, settings, compiled=False),
@@ -153,6 +160,9 @@ def main() -> None:
     parser.add_argument("--image-height", type=int, default=96)
     parser.add_argument("--image-width", type=int, default=128)
     parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument(
+        "--meat-dispatch", default="auto", choices=["auto", *DISPATCHES], help="the compiled MEAT's dispatch"
+    )
     parser.add_argument("--quick", action="store_true", help="tiny dims: checks the script only")
     parser.add_argument("--output", type=Path, default=None, help="also write the medians and samples here")
     args = parser.parse_args()
@@ -168,7 +178,7 @@ def main() -> None:
     results = {}
     for model in args.models:
         print(f"{model}: building, compiling and timing ...", flush=True)
-        results[model] = measure(model, settings, args.repetitions, args.select_steps)
+        results[model] = measure(model, settings, args.repetitions, args.select_steps, args.meat_dispatch)
     table = markdown(results)
     print(table)
     if args.output is not None:
@@ -183,6 +193,7 @@ def main() -> None:
                 "repetitions": args.repetitions,
                 "select_steps": args.select_steps,
                 "quick": args.quick,
+                "meat_dispatch": args.meat_dispatch,
             },
             "environment": {
                 "torch": torch.__version__,
