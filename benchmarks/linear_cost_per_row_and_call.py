@@ -1,6 +1,7 @@
 """The cost of a minor page fault, and of an `nn.Linear` call per input row and per call, on one CPU thread.
 
-Behind docs/benchmarks.md ("A per-call cost per weight element", "Page faults"). Run with the project's
+Behind docs/benchmark_runs/cpu_2026-12-13_benchmark.md ("A per-call cost per weight element", "Page
+faults"). Run with the project's
 venv on an idle machine: `.venv/bin/python benchmarks/linear_cost_per_row_and_call.py`.
 Prints (1) the cost of a minor page fault, (2) the time of an M x 512 input through a 512 -> 3200 (an
 expert's) and a 512 -> 9600 (the dense layer's) `nn.Linear` with the weights coming from DRAM, and through

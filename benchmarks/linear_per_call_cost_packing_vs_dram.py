@@ -1,13 +1,15 @@
 """Is the per-call part b of an `nn.Linear`'s time a * M + b weight packing, or reading weights from DRAM?
 
-The follow-up to linear_cost_per_row_and_call.py, behind docs/benchmarks.md ("What b is made of"). Run with
+The follow-up to linear_cost_per_row_and_call.py, behind
+docs/benchmark_runs/cpu_2026-12-13_benchmark.md ("What b is made of"). Run with
 the project's venv on an idle machine: `.venv/bin/python benchmarks/linear_per_call_cost_packing_vs_dram.py`.
 Times an M x 512 input through 512 -> 3200 (an expert's linear1) and 512 -> 9600 (the dense layer's) layers,
 as linear_cost_per_row_and_call.py does, in five variants:
   - `nn.Linear`, six in rotation, a 48 MiB buffer written between calls (weights from DRAM, as there);
   - the same with the buffer only read between calls (no dirty lines to write back);
   - one `nn.Linear` with nothing in between, M cycling 25..400 (its 6.25 MiB stay in the 32 MiB L3);
-  - one `nn.Linear` called 30 times in a row at the same M (the "in isolation" setting of docs/benchmarks.md);
+  - one `nn.Linear` called 30 times in a row at the same M (the "in isolation" setting of
+    docs/benchmark_runs/cpu_2026-12-13_benchmark.md);
   - MKL's own pre-packed SGEMM (`torch.ops.mkl._mkl_reorder_linear_weight` / `_mkl_linear`, which
     Inductor's CPU freezing pass uses), packed once per M (it only runs packed at that M), weights from DRAM.
 The 512 -> 9600 matrix runs the written-buffer, cache-warm, same-call and pre-packed variants.

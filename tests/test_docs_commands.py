@@ -114,7 +114,7 @@ def doc_commands(path: Path, text: str | None = None) -> list[DocCommand]:
 
 def _values_unparsed(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """The parser, taking any value: no types, no choices of a flag's value (a positional's choices, a
-    subcommand or a layout name, stay), no abbreviated flag names."""
+    subcommand or a source format, stay), no abbreviated flag names."""
     parser.allow_abbrev = False
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction):
@@ -257,7 +257,7 @@ def test_commands_are_extracted_as_the_shell_splits_them():
         "abbreviated",
         "command",
         "subcommand",
-        "layout",
+        "format",
         "dashes",
         "env-field",
         "routing",

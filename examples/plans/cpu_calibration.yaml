@@ -4,7 +4,8 @@
 # difference to ACT changes once the final stage is learned at all (and against the FLOP-matched dense ACT).
 # ACT ran first (seeds 0-1), MEAT and ACT seed 2 later, then the dense ACT, then MEAT with aux-free
 # balancing. Seeds 3-4 were added later and run one at a time for every model (with --only). Seeds 5-6 were
-# registered on 2026-12-14, before running, for MEAT, ACT and the dense ACT only (docs/results.md says which
+# registered on 2026-12-14, before running, for MEAT, ACT and the dense ACT only
+# (docs/benchmark_runs/cpu_2026-12-14_transfer_cube_4_models.md says which
 # finished; MEAT aux-free seeds 5-6 are listed by the seed list but not part of that registration). Each run
 # is started like this:
 #   .venv/bin/python -m lerobot_meat.experiments run examples/plans/cpu_calibration.yaml --only 'transfer_cube/act/seed_0'
@@ -13,7 +14,8 @@
 # demonstrations, link its dataset first:
 #   mkdir -p outputs/experiments/cpu_calibration/data
 #   ln -s ../../cpu_transfer_cube/data/transfer_cube outputs/experiments/cpu_calibration/data/transfer_cube
-# The 2000-step reference is cpu_transfer_cube (Table 1 in docs/results.md). Results: docs/results.md.
+# The 2000-step reference is cpu_transfer_cube.
+# Results: docs/benchmark_runs/cpu_2026-12-14_transfer_cube_4_models.md.
 name: cpu_calibration
 description: ACT, MEAT, MEAT aux-free and dense ACT at 4000 steps on scripted Transfer Cube (cpu_transfer_cube's setting otherwise), calibration
 output_dir: outputs/experiments/cpu_calibration

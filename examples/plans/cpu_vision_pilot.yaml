@@ -4,7 +4,7 @@
 # The encoder then routes 4 x 5 = 20 image-feature tokens per frame besides the latent and state tokens.
 #   .venv/bin/python -m lerobot_meat.experiments run examples/plans/cpu_vision_pilot.yaml
 # train.steps: the state-only plans' 2000 already takes ACT well above zero on Touch and Lift in both seeds
-# (docs/results.md, "Image pilot"), so it stays.
+# (docs/benchmark_runs/cpu_2026-12-22_image_pilot.md), so it stays.
 name: cpu_vision_pilot
 description: ACT vs MEAT from the top camera at 120x160 + robot state, scripted Transfer Cube, CPU scale
 output_dir: outputs/experiments/cpu_vision_pilot

@@ -40,7 +40,7 @@ class FakeCLIs:
         stderr.write_text("")
         args = dict(arg.lstrip("-").split("=", 1) for arg in cmd[1:] if "=" in arg)
         name = Path(cmd[0]).name
-        if cmd[1:3] == ["-m", "lerobot_meat.datasets.convert"]:  # lerobot-meat-convert LAYOUT SRC DST
+        if cmd[1:3] == ["-m", "lerobot_meat.datasets.convert"]:  # lerobot-meat-convert FORMAT SRC DST
             (Path(cmd[5]) / "meta").mkdir(parents=True, exist_ok=True)
             (Path(cmd[5]) / "meta" / "info.json").write_text(json.dumps({"total_episodes": 2}))
         if name == "lerobot-meat-scripted":

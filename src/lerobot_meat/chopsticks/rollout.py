@@ -1,9 +1,8 @@
 """Roll the scripted Chopsticks demonstrator out on the simulated Lite 6 and score it with Table 4's stages.
 
 Deterministic: the physics advances a fixed amount per control tick (not to the wall clock), and every joint
-target passes the follower's per-step clip, as on the `lerobot-record` path. Each seed is one trial in the
-real-trial log format (`evaluation.trials`), so the Table 4 layout and Fig. 12's efforts print as for the real
-arm:
+target passes the follower's per-step clip, as on the `lerobot-record` path. Each episode is one trial in the
+real-trial log format (`evaluation.trials`), so Table 4 and Fig. 12's efforts print as for the real arm:
 
     lerobot-meat-chopsticks --episodes=50 --log=outputs/chopsticks/trials.jsonl
 """

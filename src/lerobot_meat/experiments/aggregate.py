@@ -8,7 +8,7 @@
   over seeds or over evaluated checkpoints (`table2_row`).
 
 `aggregate_results` is a pure function of per-episode rewards and routing rows; `collect` reads those from a
-plan's run directories, and `aggregate_plan` does both. `to_dict()` gives the `results.json` store.
+plan's run directories, and `aggregate_plan` does both. `to_dict()` gives the `results.json` layout.
 """
 
 from __future__ import annotations
