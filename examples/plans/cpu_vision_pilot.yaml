@@ -9,7 +9,7 @@ name: cpu_vision_pilot
 description: ACT vs MEAT from the top camera at 120x160 + robot state, scripted Transfer Cube, CPU scale
 output_dir: outputs/experiments/cpu_vision_pilot
 tasks: [transfer_cube]
-seeds: [0, 1]
+seeds: [0, 1, 2]
 observation:
   cameras: [top]
   image_height: 120
@@ -56,4 +56,10 @@ models:
     type: act
   meat:
     type: meat
+  dense_act:
+    type: act
+    flop_match: meat        # dim_feedforward = 512 * (top_k 2 + shared 1) = 1536
 baseline: act
+comparisons:
+  - [meat, dense_act]       # does routing add to the extra active compute?
+  - [dense_act, act]        # does the extra active compute alone lower the error?
