@@ -1,11 +1,17 @@
-"""`lerobot-meat-stages`: the paper's stage-wise success table from `lerobot-eval` outputs."""
+"""`lerobot-meat-stages`: the paper's stage-wise success table from `lerobot-eval` outputs.
 
-import argparse
+    lerobot-meat-stages --eval_info='[outputs/eval/seed0/eval_info.json,outputs/eval/seed1/eval_info.json]' \\
+        --task=transfer_cube --label=MEAT --output_dir=outputs/stages
+"""
+
+from __future__ import annotations
+
 import json
 import sys
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from lerobot_meat.command_line import Command, CommandError
 from lerobot_meat.evaluation.stage_success import (
     aggregate_runs,
     max_rewards_from_eval_info,
@@ -15,65 +21,70 @@ from lerobot_meat.evaluation.stage_success import (
 from lerobot_meat.outputs import OutputConflictError, check_outside_inputs
 from lerobot_meat.tasks import TASKS
 
+FORMATS = ("markdown", "json")
 
-def build_parser() -> argparse.ArgumentParser:
-    """The command's flags; the docs' commands are parsed with it."""
-    parser = argparse.ArgumentParser(
-        prog="lerobot-meat-stages",
-        description="Stage-wise success (Table 1) from eval_info.json files.",
-        epilog="exit status: 0 when the table is printed (and written), 2 for a bad flag, a missing or "
-        "malformed file, or an --output that is one of the inputs (one line), 130 on Ctrl-C.",
-    )
-    parser.add_argument("eval_info", nargs="+", type=Path, help="eval_info.json files, one per run / seed")
-    parser.add_argument("--task", required=True, choices=sorted(TASKS))
-    parser.add_argument("--format", choices=["markdown", "json"], default="markdown")
-    parser.add_argument("--label", default="model", help="row label in the Markdown table")
-    parser.add_argument("--output", type=Path, default=None, help="also write the result here")
-    parser.add_argument(
-        "--subtask-log",
-        type=Path,
-        default=None,
-        help="franka_kitchen: the env's --env.subtask_log file, for per-subtask completion rates",
-    )
-    return parser
+
+@dataclass
+class StagesConfig:
+    eval_info: list[Path]  # eval_info.json files, one per run / seed
+    task: str  # the task whose stages the rewards count
+    format: str = "markdown"  # markdown or json
+    label: str = "model"  # the row label in the Markdown table
+    output_dir: Path | None = None  # also write stages.md (or stages.json) here
+    subtask_log: Path | None = None  # franka_kitchen: the env's --env.subtask_log, for per-subtask rates
+
+    def __post_init__(self) -> None:
+        if self.task not in TASKS:
+            raise ValueError(f"--task must be one of {sorted(TASKS)}, got {self.task!r}")
+        if self.format not in FORMATS:
+            raise ValueError(f"--format must be one of {list(FORMATS)}, got {self.format!r}")
+        if not self.eval_info:
+            raise ValueError("--eval_info needs at least one eval_info.json")
+
+    @property
+    def output_file(self) -> Path | None:
+        suffix = "md" if self.format == "markdown" else "json"
+        return None if self.output_dir is None else Path(self.output_dir) / f"stages.{suffix}"
+
+
+def stage_table(config: StagesConfig) -> None:
+    missing = [str(path) for path in config.eval_info if not Path(path).is_file()]
+    if missing:
+        raise CommandError(f"--eval_info: file(s) not found: {missing}")
+    if config.subtask_log is not None and not Path(config.subtask_log).is_file():
+        raise CommandError(f"--subtask_log: no file {config.subtask_log}")
+    if config.output_file is not None:
+        try:
+            check_outside_inputs(config.output_file, [*config.eval_info, config.subtask_log], "--output_dir")
+        except OutputConflictError as error:
+            raise CommandError(str(error)) from error
+    try:
+        table = aggregate_runs([max_rewards_from_eval_info(path) for path in config.eval_info], config.task)
+        subtasks = subtask_rates(config.subtask_log) if config.subtask_log else None
+    except ValueError as error:
+        raise CommandError(str(error)) from error
+    if config.format == "markdown":
+        text = to_markdown(table, config.label) + ("\n" + subtasks.to_markdown() if subtasks else "")
+    else:
+        text = json.dumps({**table.to_dict(), **({"subtasks": asdict(subtasks)} if subtasks else {})}, indent=2)
+    print(text)
+    if config.output_file is not None:
+        config.output_file.parent.mkdir(parents=True, exist_ok=True)
+        config.output_file.write_text(text)
+
+
+COMMAND = Command(
+    prog="lerobot-meat-stages",
+    config_class=StagesConfig,
+    run=stage_table,
+    description="Stage-wise success (Table 1) from eval_info.json files.",
+    exit_status="exit status: 0 when the table is printed (and written), 2 for a bad flag, a missing or "
+    "malformed file, or an --output_dir that holds one of the inputs (one line), 130 on Ctrl-C.",
+)
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        _table(argv)
-    except KeyboardInterrupt:
-        print("lerobot-meat-stages: interrupted", file=sys.stderr)
-        return 130
-    return 0
-
-
-def _table(argv: list[str] | None) -> None:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    missing = [str(path) for path in args.eval_info if not path.is_file()]
-    if missing:
-        parser.error(f"eval_info file(s) not found: {missing}")
-    if args.subtask_log is not None and not args.subtask_log.is_file():
-        parser.error(f"--subtask-log: no file {args.subtask_log}")
-    if args.output is not None:
-        try:
-            check_outside_inputs(args.output, [*args.eval_info, args.subtask_log], "--output")
-        except OutputConflictError as error:
-            parser.error(str(error))
-    try:
-        table = aggregate_runs([max_rewards_from_eval_info(path) for path in args.eval_info], args.task)
-        subtasks = subtask_rates(args.subtask_log) if args.subtask_log else None
-    except ValueError as error:
-        parser.error(str(error))
-    if args.format == "markdown":
-        text = to_markdown(table, args.label) + ("\n" + subtasks.to_markdown() if subtasks else "")
-    else:
-        text = json.dumps(
-            {**table.to_dict(), **({"subtasks": asdict(subtasks)} if subtasks else {})}, indent=2
-        )
-    print(text)
-    if args.output:
-        args.output.write_text(text)
+    return COMMAND.main(argv)
 
 
 if __name__ == "__main__":

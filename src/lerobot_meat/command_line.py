@@ -1,0 +1,155 @@
+"""How every `lerobot-meat-*` command reads its flags: LeRobot's flag language.
+
+Each command (or subcommand) is one typed config dataclass parsed by draccus, as LeRobot's own scripts are:
+dotted groups (`--dataset.root=DIR`, `--policy.path=DIR`), underscores (`--output_dir`, `--batch_size`), lists
+in brackets (`--cameras='[top,front]'`, `--seeds='[0,1,2]'`), booleans with a value (`--overwrite=true`) and a
+whole config from a file (`--config_path=FILE.yaml`, flags on top of it). A config validates itself in
+`__post_init__`; what it refuses there, and what the command refuses later with `CommandError`, ends the command
+with one line on stderr, `<prog>: error: <why>`, and exit status 2.
+
+One spelling per concept, across the commands:
+
+| concept | spelling |
+|---|---|
+| where output goes | `--output_dir` (a dataset: `--dataset.root` / `--dataset.repo_id`) |
+| image size | `--image_height`, `--image_width` |
+| cameras | `--cameras='[top,front]'` |
+| episodes | `--dataset.num_episodes` when recording, `--episodes` when reading |
+| seeds | `--seed` (a base seed), `--seeds='[0,1,2]'` (a list) |
+| a checkpoint | `--policy.path` (upcycling's source: `--act.path`) |
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Generic, TypeVar
+
+Config = TypeVar("Config")
+
+EXIT_STATUS = "exit status: 0 when done, 2 for a bad flag or input (one line), 130 on Ctrl-C"
+
+
+class CommandError(Exception):
+    """Bad input found once the flags are parsed (a missing file, an output inside an input): exit status 2."""
+
+
+@dataclass
+class PolicyPathConfig:
+    """`--policy.path`, `--policy.device`: a trained policy to load, as lerobot-eval takes it."""
+
+    path: str | None = None  # a pretrained_model folder or a Hub repo id
+    device: str = "cpu"
+
+
+@dataclass
+class DatasetConfig:
+    """`--dataset.repo_id`, `--dataset.root`: a LeRobotDataset to read, as lerobot-train takes it."""
+
+    repo_id: str | None = None  # default: local/<the root's folder name>
+    root: Path | None = None
+
+    def resolved_repo_id(self) -> str:
+        if self.repo_id is not None:
+            return self.repo_id
+        if self.root is None:
+            raise CommandError("--dataset.repo_id or --dataset.root is required")
+        return f"local/{Path(self.root).name}"
+
+
+def _innermost_message(error: BaseException) -> str:
+    """The message of the error that started it: draccus wraps a config's own `__post_init__` refusal in
+    "Couldn't instantiate class ...", which names neither the field nor what is allowed."""
+    while error.__cause__ is not None:
+        error = error.__cause__
+    return str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+
+
+@dataclass(frozen=True)
+class Command(Generic[Config]):
+    """A command: its name, its config dataclass, what it does with a parsed config, and its help text.
+
+    `run` returns the exit status (None means 0), raises `CommandError` for bad input (2); Ctrl-C gives 130.
+    """
+
+    prog: str
+    config_class: type[Config]
+    run: Callable[[Config], int | None]
+    description: str
+    exit_status: str = EXIT_STATUS
+    interrupted: str = "interrupted"  # what Ctrl-C leaves behind, said on stderr
+
+    def parser(self):
+        from draccus.argparsing import ArgumentParser  # noqa: PLC0415 - a command's help needs no draccus
+
+        return ArgumentParser(
+            self.config_class,
+            prog=self.prog,
+            description=self.description,
+            epilog=self.exit_status,
+            exit_on_error=False,
+        )
+
+    def parse(self, argv: Sequence[str]) -> Config:
+        """The config the flags describe; `CommandError` naming the flag when they describe none."""
+        from draccus.utils import DraccusException  # noqa: PLC0415
+
+        try:
+            return self.parser().parse_args(list(argv))
+        except (DraccusException, argparse.ArgumentError, ValueError, TypeError, OSError) as error:
+            raise CommandError(_innermost_message(error)) from error
+
+    def main(self, argv: Sequence[str] | None = None) -> int:
+        argv = sys.argv[1:] if argv is None else list(argv)
+        try:
+            status = self.run(self.parse(argv))
+        except CommandError as error:
+            print(f"{self.prog}: error: {error}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print(f"{self.prog}: {self.interrupted}", file=sys.stderr)
+            return 130
+        return 0 if status is None else status
+
+
+@dataclass(frozen=True)
+class Subcommands:
+    """A command whose first word picks one of several `Command`s, each with its own config dataclass."""
+
+    prog: str
+    description: str
+    commands: Mapping[str, Command]
+    exit_status: str = EXIT_STATUS
+
+    def usage(self) -> str:
+        lines = [f"usage: {self.prog} {{{','.join(self.commands)}}} [--flag=value ...]", "", self.description, ""]
+        lines += [f"  {name:<12} {command.description}" for name, command in self.commands.items()]
+        lines += ["", f"`{self.prog} <subcommand> --help` lists a subcommand's flags.", "", self.exit_status]
+        return "\n".join(lines)
+
+    def command(self, argv: Sequence[str]) -> tuple[Command, list[str]]:
+        """The subcommand the first word names, and the flags after it."""
+        if not argv or argv[0] not in self.commands:
+            given = f"invalid choice: {argv[0]!r}" if argv else "a subcommand is required"
+            raise CommandError(f"{given} (choose from {', '.join(self.commands)})")
+        return self.commands[argv[0]], list(argv[1:])
+
+    def main(self, argv: Sequence[str] | None = None) -> int:
+        argv = sys.argv[1:] if argv is None else list(argv)
+        if argv[:1] in (["-h"], ["--help"]):
+            print(self.usage())
+            return 0
+        try:
+            command, rest = self.command(argv)
+        except CommandError as error:
+            print(f"{self.prog}: error: {error}", file=sys.stderr)
+            return 2
+        return command.main(rest)
+
+
+def subcommand(prog: str, name: str) -> str:
+    """The name a subcommand's messages and help go by: `lerobot-meat-trials add`."""
+    return f"{prog} {name}"
