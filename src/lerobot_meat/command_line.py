@@ -4,8 +4,8 @@ Each command (or subcommand) is one typed config dataclass parsed by draccus, as
 dotted groups (`--dataset.root=DIR`, `--policy.path=DIR`), underscores (`--output_dir`, `--batch_size`), lists
 in brackets (`--cameras='[top,front]'`, `--seeds='[0,1,2]'`), booleans with a value (`--overwrite=true`) and a
 whole config from a file (`--config_path=FILE.yaml`, flags on top of it). A config validates itself in
-`__post_init__`; what it refuses there, and what the command refuses later with `CommandError`, ends the command
-with one line on stderr, `<prog>: error: <why>`, and exit status 2.
+`__post_init__`; what it refuses there, and what the command refuses later with `CommandError`, ends the
+command with one line on stderr, `<prog>: error: <why>`, and exit status 2.
 
 One spelling per concept, across the commands:
 
@@ -22,6 +22,7 @@ One spelling per concept, across the commands:
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -34,7 +35,7 @@ EXIT_STATUS = "exit status: 0 when done, 2 for a bad flag or input (one line), 1
 
 
 class CommandError(Exception):
-    """Bad input found once the flags are parsed (a missing file, an output inside an input): exit status 2."""
+    """Bad input found once the flags are parsed (a missing file, an output inside an input): exit 2."""
 
 
 @dataclass
@@ -63,9 +64,13 @@ class DatasetConfig:
 def _innermost_message(error: BaseException) -> str:
     """The message of the error that started it: draccus wraps a config's own `__post_init__` refusal in
     "Couldn't instantiate class ...", which names neither the field nor what is allowed."""
-    while error.__cause__ is not None:
+    while error.__cause__ is not None and str(error).startswith("Couldn't instantiate"):
         error = error.__cause__
-    return str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+    text = str(error).strip()
+    if not text:
+        return type(error).__name__
+    # draccus names a field as `dataset.root`: say it as the flag the user typed.
+    return re.sub(r"`([A-Za-z_][\w.]*)`", r"--\1", text.splitlines()[0]).replace(" for ", " of ", 1)
 
 
 @dataclass(frozen=True)
@@ -125,7 +130,8 @@ class Subcommands:
     exit_status: str = EXIT_STATUS
 
     def usage(self) -> str:
-        lines = [f"usage: {self.prog} {{{','.join(self.commands)}}} [--flag=value ...]", "", self.description, ""]
+        names = ",".join(self.commands)
+        lines = [f"usage: {self.prog} {{{names}}} [--flag=value ...]", "", self.description, ""]
         lines += [f"  {name:<12} {command.description}" for name, command in self.commands.items()]
         lines += ["", f"`{self.prog} <subcommand> --help` lists a subcommand's flags.", "", self.exit_status]
         return "\n".join(lines)

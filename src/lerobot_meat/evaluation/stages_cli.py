@@ -66,7 +66,8 @@ def stage_table(config: StagesConfig) -> None:
     if config.format == "markdown":
         text = to_markdown(table, config.label) + ("\n" + subtasks.to_markdown() if subtasks else "")
     else:
-        text = json.dumps({**table.to_dict(), **({"subtasks": asdict(subtasks)} if subtasks else {})}, indent=2)
+        extra = {"subtasks": asdict(subtasks)} if subtasks else {}
+        text = json.dumps({**table.to_dict(), **extra}, indent=2)
     print(text)
     if config.output_file is not None:
         config.output_file.parent.mkdir(parents=True, exist_ok=True)
