@@ -36,8 +36,8 @@ rm -rf "$OUT/eval"
     --policy.device=cpu --output_dir="$OUT/eval"
 
 echo "== 4/4 stage-wise success (paper Table 1 layout)"
-"$BIN/lerobot-meat-stages" "$OUT/eval/eval_info.json" --task transfer_cube --label MEAT \
-    --output "$OUT/stages.md"
+"$BIN/lerobot-meat-stages" --eval_info="[$OUT/eval/eval_info.json]" --task=transfer_cube --label=MEAT \
+    --output_dir="$OUT"
 echo
 echo "dataset:    $OUT/data (scripted_summary.json: scripted success rate)"
 echo "checkpoint: $CHECKPOINT"

@@ -187,7 +187,8 @@ def test_lerobot_eval_on_aloha_fast_and_stage_table(trained_run, tmp_path):
          f"--output_dir={tmp_path / 'eval'}"], cwd=tmp_path)  # fmt: skip
     info_path = tmp_path / "eval" / "eval_info.json"
     assert len(json.loads(info_path.read_text())["per_task"][0]["metrics"]["max_rewards"]) == 2
-    table = run([str(BIN / "lerobot-meat-stages"), str(info_path), "--task", "transfer_cube"], cwd=tmp_path)
+    table = run([str(BIN / "lerobot-meat-stages"), f"--eval_info=[{info_path}]", "--task=transfer_cube"],
+                cwd=tmp_path)  # fmt: skip
     assert "| model | Touch | Lift | Transfer |" in table
 
 

@@ -96,6 +96,7 @@ class Command(Generic[Config]):
             description=self.description,
             epilog=self.exit_status,
             exit_on_error=False,
+            allow_abbrev=False,  # `--output` must not pass for `--output_dir`
         )
 
     def parse(self, argv: Sequence[str]) -> Config:

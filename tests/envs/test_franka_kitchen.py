@@ -140,8 +140,8 @@ def test_lerobot_eval_evaluates_a_meat_checkpoint_with_p1_to_p4(tmp_path):
         f"--output_dir={tmp_path / 'eval'}")  # fmt: skip
     info_path = tmp_path / "eval" / "eval_info.json"
     assert len(json.loads(info_path.read_text())["per_task"][0]["metrics"]["max_rewards"]) == 2
-    table = run(f"{BIN}/lerobot-meat-stages", str(info_path), "--task", "franka_kitchen",
-                "--subtask-log", str(log))  # fmt: skip
+    table = run(f"{BIN}/lerobot-meat-stages", f"--eval_info=[{info_path}]", "--task=franka_kitchen",
+                f"--subtask_log={log}")  # fmt: skip
     assert "| model | p1 | p2 | p3 | p4 |" in table
     assert "| microwave | kettle | light switch | slide cabinet |" in table
     assert "over 2 episodes" in table

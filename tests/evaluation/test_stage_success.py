@@ -39,32 +39,52 @@ def test_runs_aggregate_as_mean_and_sample_std(tmp_path):
 def test_cli_prints_markdown_and_writes_json(tmp_path, capsys):
     a = write_eval_info(tmp_path / "a.json", [4, 3, 0])
     b = write_eval_info(tmp_path / "b.json", [4, 4, 4])
-    main([str(a), str(b), "--task", "transfer_cube", "--label", "MEAT"])
+    assert main([f"--eval_info=[{a},{b}]", "--task=transfer_cube", "--label=MEAT"]) == 0
     out = capsys.readouterr().out
     assert "| MEAT | 83.3 ± 23.6 | 83.3 ± 23.6 | 66.7 ± 47.1 |" in out
     assert out.startswith("| model | Touch | Lift | Transfer |")
-    main([str(a), "--task", "insertion", "--format", "json", "--output", str(tmp_path / "t.json")])
-    assert json.loads((tmp_path / "t.json").read_text())["columns"]["Contact"]["mean"] == pytest.approx(
+    out_dir = tmp_path / "tables"
+    assert main([f"--eval_info=[{a}]", "--task=insertion", "--format=json", f"--output_dir={out_dir}"]) == 0
+    assert json.loads((out_dir / "stages.json").read_text())["columns"]["Contact"]["mean"] == pytest.approx(
         66.667, 1e-3
     )
-    with pytest.raises(SystemExit):
-        main([str(tmp_path / "missing.json"), "--task", "insertion"])
+    capsys.readouterr()
+    assert main([f"--eval_info=[{tmp_path / 'missing.json'}]", "--task=insertion"]) == 2
+    assert "--eval_info: file(s) not found" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("flags", "refused"),
+    [
+        (["--task=transfer_cube"], "--eval_info"),
+        (["--eval_info=[a.json]", "--task=stacking"], "--task must be one of"),
+        (["--eval_info=[a.json]", "--task=transfer_cube", "--format=csv"], "--format must be one of"),
+        (["a.json", "--task=transfer_cube"], "unrecognized arguments: a.json"),
+        (["--eval_info=[a.json]", "--task=transfer_cube", "--output=t.md"], "unrecognized arguments"),
+    ],
+    ids=["missing", "task", "format", "positional", "old-flag"],
+)
+def test_a_bad_flag_is_one_line_and_exit_2(flags, refused, capsys):
+    assert main(flags) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("lerobot-meat-stages: error: ") and refused in err and err.count("\n") == 1, err
 
 
 def test_a_malformed_eval_info_is_named_and_an_output_onto_an_input_is_refused(tmp_path, capsys):
     good = write_eval_info(tmp_path / "good.json", [4, 3, 0])
     broken = tmp_path / "broken.json"
     broken.write_text('{"per_task": [')
-    with pytest.raises(SystemExit) as raised:
-        main([str(good), str(broken), "--task", "transfer_cube"])
+    assert main([f"--eval_info=[{good},{broken}]", "--task=transfer_cube"]) == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]
-    assert raised.value.code == 2 and f"{broken} is not valid JSON" in err, err
-    before = good.read_text()
-    with pytest.raises(SystemExit) as raised:  # --output onto its own input would replace it
-        main([str(good), "--task", "transfer_cube", "--output", str(good)])
+    assert f"{broken} is not valid JSON" in err, err
+    # --output_dir whose stages.md is an input would replace it
+    table = tmp_path / "stages.md"
+    table.write_text(good.read_text())
+    before = table.read_text()
+    assert main([f"--eval_info=[{table}]", "--task=transfer_cube", f"--output_dir={tmp_path}"]) == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]
-    assert raised.value.code == 2 and f"--output={good} is the input {good}" in err, err
-    assert good.read_text() == before
+    assert f"--output_dir={table} is the input {table}" in err, err
+    assert table.read_text() == before
 
 
 def test_kitchen_p1_to_p4_from_hand_written_max_rewards():

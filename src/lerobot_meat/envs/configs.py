@@ -194,7 +194,7 @@ class FrankaKitchenEnvConfig(LabEnvConfig, EnvConfig):
         environment_state: Also observe the objects' joint positions as `observation.environment_state`.
         shadows: Render shadows and reflections (much slower on CPU, see docs/kitchen.md).
         subtask_log: A JSON-lines file that every evaluated episode appends its subtask flags to (for the
-            per-subtask rates of `lerobot-meat-stages --subtask-log`); None: no log.
+            per-subtask rates of `lerobot-meat-stages --subtask_log`); None: no log.
         visualization_height / visualization_width: Size of the eval video frames (overview camera).
     """
 
