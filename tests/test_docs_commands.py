@@ -1,24 +1,21 @@
-"""Every `lerobot-meat-*` command line of the README and docs/ parses with that command's own parser.
+"""Every `lerobot-meat-*` command line of the README and docs/ names flags its command has.
 
 The docs are where people copy the lab's commands from; a flag renamed in the code but not in the docs fails
 only for the reader. Each command line of a fenced code block is split as the shell splits it, its command
-looked up in pyproject's `[project.scripts]`, and its subcommand and flag names parsed by the command's
-`build_parser()`; values are left unparsed (they are placeholders, `$VAR`s or paths that do not exist here),
-so nothing runs. `lerobot-meat-routing`'s `--env.*` flags go to draccus, so their names are walked through
-the env config's dataclass fields instead.
+looked up in pyproject's `[project.scripts]`, its subcommand picked from the module's `COMMAND`, and each
+`--field.path=value` walked through that command's config dataclass (a registry field such as `--env.*`
+through the class its `--env.type` picks); values are left unparsed (they are placeholders, `$VAR`s or paths
+that do not exist here), so nothing runs. Flags are written `--name=value`, as LeRobot's docs write them.
 """
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import importlib
-import io
 import re
 import shlex
 import sys
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, make_dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -112,92 +109,62 @@ def doc_commands(path: Path, text: str | None = None) -> list[DocCommand]:
     ]
 
 
-def _values_unparsed(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """The parser, taking any value: no types, no choices of a flag's value (a positional's choices, a
-    subcommand or a source format, stay), no abbreviated flag names."""
-    parser.allow_abbrev = False
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            for subparser in action.choices.values():
-                _values_unparsed(subparser)
-            continue
-        action.type = None
-        if action.option_strings:
-            action.choices = None
-    return parser
-
-
-def _routing_env_flags(extra: list[str]) -> str | None:
-    """`lerobot-meat-routing`'s `--env.<field>=<value>` flags, by name, against the env type they pick (as its
-    `parse_env_config` hands them to draccus)."""
-    from lerobot.envs.configs import EnvConfig
-
-    import lerobot_meat.envs.configs  # noqa: F401 - the lab's env types, as the command registers them
-    from lerobot_meat.experiments.flag_fields import FieldError, check_path, flag_path, flag_types
-    from lerobot_meat.routing.cli import DEFAULT_ENV_FLAGS
-
-    env_flags = make_dataclass("EnvFlags", [("env", EnvConfig)])  # as `parse_env_config` parses them
-    unknown = [item for item in extra if not (item.startswith("--env.") and "=" in item)]
-    if unknown:
-        return f"unrecognized arguments: {' '.join(unknown)}"
-    chosen = flag_types([*DEFAULT_ENV_FLAGS, *extra])
-    for flag in extra:
-        try:
-            check_path(env_flags, flag_path(flag), chosen)
-        except FieldError as error:
-            return f"{flag}: {error}"
-    return None
-
-
 def _policy_server_flags(args: list[str]) -> str | None:
     """`lerobot-meat-policy-server` runs LeRobot 0.4's draccus `serve`: its flags are `PolicyServerConfig`'s
     fields. LeRobot 0.7 has no such server (the command says so): there only the flag form is checked."""
-    from lerobot_meat.experiments.flag_fields import FieldError, check_path, flag_path
-
-    malformed = [arg for arg in args if not (arg.startswith("--") and "=" in arg)]
-    if malformed:
-        return f"not --field=value: {' '.join(malformed)}"
     try:
         from lerobot.async_inference.configs import PolicyServerConfig
     except ModuleNotFoundError:  # LeRobot 0.7
         return None
+    return _flag_errors(PolicyServerConfig, args)
+
+
+# Commands that are LeRobot's own draccus scripts: the config class their flags go to.
+LEROBOT_SCRIPTS: dict[str, Callable[[list[str]], str | None]] = {
+    "lerobot-meat-policy-server": _policy_server_flags
+}
+
+
+def lab_command(script: str):
+    """The `Command` or `Subcommands` a lab console script runs."""
+    module = importlib.import_module(SCRIPTS[script].partition(":")[0])
+    return module.COMMAND
+
+
+def _flag_errors(config_class: type, args: list[str]) -> str | None:
+    from lerobot_meat.experiments.flag_fields import FieldError, check_path, flag_path, flag_types
+
+    args = [arg for arg in args if arg not in ("-h", "--help")]
+    malformed = [arg for arg in args if not (arg.startswith("--") and "=" in arg)]
+    if malformed:
+        return f"not --field=value: {' '.join(malformed)}"
+    chosen = flag_types(args)
     for arg in args:
         try:
-            check_path(PolicyServerConfig, flag_path(arg), {})
+            check_path(config_class, flag_path(arg), chosen)
         except FieldError as error:
             return f"{arg}: {error}"
     return None
 
 
-# Commands whose parser leaves flags to another parser: what checks those.
-OTHER_FLAGS: dict[str, Callable[[list[str]], str | None]] = {"lerobot-meat-routing": _routing_env_flags}
-# Commands that are LeRobot's draccus scripts: what checks their flags.
-DRACCUS_FLAGS: dict[str, Callable[[list[str]], str | None]] = {
-    "lerobot-meat-policy-server": _policy_server_flags
-}
-
-
 def command_error(argv: tuple[str, ...]) -> str | None:
-    """Why the command's own parser refuses the command line's subcommand or flag names, or None."""
+    """Why the command's config refuses the command line's subcommand or flag names, or None."""
+    from lerobot_meat.command_line import CommandError, Subcommands
+
     script, args = argv[0], list(argv[1:])
     if script not in SCRIPTS:
         return f"{script} is not a console script of pyproject.toml (one of {sorted(SCRIPTS)})"
-    if script in DRACCUS_FLAGS:
-        return DRACCUS_FLAGS[script](args)
-    module = importlib.import_module(SCRIPTS[script].partition(":")[0])
-    parser = _values_unparsed(module.build_parser())
-    stderr = io.StringIO()
-    try:
-        with contextlib.redirect_stderr(stderr):
-            if script in OTHER_FLAGS:
-                _, extra = parser.parse_known_args(args)
-                return OTHER_FLAGS[script](extra)
-            parser.parse_args(args)
-    except SystemExit as exit_:
-        if exit_.code == 0:  # --help
+    if script in LEROBOT_SCRIPTS:
+        return LEROBOT_SCRIPTS[script](args)
+    command = lab_command(script)
+    if isinstance(command, Subcommands):
+        if args[:1] in (["-h"], ["--help"]):
             return None
-        return stderr.getvalue().strip().splitlines()[-1]
-    return None
+        try:
+            command, args = command.command(args)
+        except CommandError as error:
+            return str(error)
+    return _flag_errors(command.config_class, args)
 
 
 COMMANDS = [command for path in DOCS for command in doc_commands(path)]
@@ -240,39 +207,22 @@ def test_commands_are_extracted_as_the_shell_splits_them():
     ("line", "refused"),
     [
         (
-            "lerobot-meat-scripted --task transfer_cube --dataset.num_episode 50 --dataset.root d",
-            "num_episode",
+            "lerobot-meat-scripted --task=transfer_cube --dataset.num_episode=50 --dataset.root=d",
+            "no field 'num_episode'",
         ),
-        ("lerobot-meat-scripted --task transfer_cube --dataset.num 50 --dataset.root d", "dataset.num"),
-        ("lerobot-meat-scriptd --task transfer_cube --dataset.root d", "not a console script"),
-        ("lerobot-meat-trials ad --log trials.jsonl", "invalid choice: 'ad'"),
-        ("lerobot-meat-convert minary SRC DST", "invalid choice: 'minary'"),
-        ("lerobot-meat-upcycle --act.path=a --output-dir=b --noise_std=0.1", "--noise_std"),
-        ("lerobot-meat-routing --policy.path=p --source=env --env.tsk=AlohaInsertion-v0", "no field 'tsk'"),
-        ("lerobot-meat-routing --policy.path=p --dataset-root=d", "--dataset-root"),
+        ("lerobot-meat-scripted --task=transfer_cube --dataset.num=50 --dataset.root=d", "no field 'num'"),
+        ("lerobot-meat-scriptd --task=transfer_cube --dataset.root=d", "not a console script"),
+        ("lerobot-meat-trials ad --log=trials.jsonl", "invalid choice: 'ad'"),
+        ("lerobot-meat-trials add --log trials.jsonl", "not --field=value"),
+        ("lerobot-meat-upcycle --act.path=a --output-dir=b", "no field 'output-dir'"),
+        ("lerobot-meat-routing --policy.path=p --env.type=aloha_fast --env.tsk=Aloha-v0", "no field 'tsk'"),
+        ("lerobot-meat-stages --eval_info='[a.json]' --task=insertion --output=t.md", "no field 'output'"),
         ("lerobot-meat-policy-server --host 0.0.0.0", "not --field=value"),
     ],
-    ids=[
-        "misspelt",
-        "abbreviated",
-        "command",
-        "subcommand",
-        "format",
-        "dashes",
-        "env-field",
-        "routing",
-        "server",
-    ],  # fmt: skip
-)
+    ids=["misspelt", "abbreviated", "command", "subcommand", "no-equals", "dashes", "env-field", "old-flag",
+         "server"],
+)  # fmt: skip
 def test_a_misspelt_docs_command_fails(line, refused):
     (command,) = doc_commands(Path("doc.md"), f"```bash\n{line}\n```\n")
     error = command_error(command.argv)
     assert error is not None and refused in error, error
-
-
-@pytest.mark.parametrize("script", sorted(set(SCRIPTS) - set(DRACCUS_FLAGS)))
-def test_every_command_states_its_exit_status_in_its_help(script):
-    """The exit-status rule (README): each lab command's `--help` states its own codes."""
-    parser = importlib.import_module(SCRIPTS[script].partition(":")[0]).build_parser()
-    epilog = " ".join((parser.epilog or "").split())
-    assert "exit status: 0" in epilog and re.search(r"\b2 for (a )?bad", epilog), epilog
