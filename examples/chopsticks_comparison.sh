@@ -136,8 +136,8 @@ if wants report; then
     done; done
     cat "${logs[@]}" > "$OUT/all_trials.jsonl.partial"
     mv "$OUT/all_trials.jsonl.partial" "$OUT/all_trials.jsonl"
-    "$BIN/lerobot-meat-trials" report --log "$OUT/all_trials.jsonl" --table table4
-    "$BIN/lerobot-meat-trials" report --log "$OUT/all_trials.jsonl" --table efforts
+    "$BIN/lerobot-meat-trials" report --log="$OUT/all_trials.jsonl" --table=table4
+    "$BIN/lerobot-meat-trials" report --log="$OUT/all_trials.jsonl" --table=efforts
     # MEAT's routing on the demonstrations, against their grasp-cycle phases (reach/hold for each rod): the
     # recording has no phase column, the gripper's open/close switches mark the phases.
     if [[ " $MODELS " == *" meat "* ]]; then for seed in $SEEDS; do

@@ -67,5 +67,5 @@ fi
 
 echo "== 4/4 Table 4 and Fig. 12 (the scripted demonstrations' trials beside the policy's)"
 cat "$OUT/demos.jsonl" "$OUT/trials.jsonl" > "$OUT/all_trials.jsonl"
-"$BIN/lerobot-meat-trials" report --log "$OUT/all_trials.jsonl" --table table4
-"$BIN/lerobot-meat-trials" report --log "$OUT/all_trials.jsonl" --table efforts
+"$BIN/lerobot-meat-trials" report --log="$OUT/all_trials.jsonl" --table=table4
+"$BIN/lerobot-meat-trials" report --log="$OUT/all_trials.jsonl" --table=efforts

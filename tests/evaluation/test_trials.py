@@ -68,47 +68,35 @@ def test_table5_puts_the_tasks_side_by_side_and_marks_missing_ones(tmp_path):
 
 def test_the_cli_adds_trials_by_stage_name_and_reports(tmp_path, capsys):
     log = tmp_path / "trials.jsonl"
-    main(
-        [
-            "add",
-            "--log",
-            str(log),
-            "--task",
-            "lite6_chopsticks",
-            "--model",
-            "MEAT",
-            "--stage",
-            "put_2",
-            "--efforts",
-            "1,2",
-        ]
-    )
-    main(
-        [
-            "add",
-            "--log",
-            str(log),
-            "--task",
-            "lite6_chopsticks",
-            "--model",
-            "MEAT",
-            "--stage",
-            "lift_1",
-            "--efforts",
-            "3",
-        ]
-    )
-    assert [trial.stage for trial in read_trials(log)] == [6, 2]
-    main(["report", "--log", str(log), "--table", "table4", "--output", str(tmp_path / "t4.md")])
-    assert "| MEAT | 100 | 100 | 50 | 50 | 50 | 50 |" in (tmp_path / "t4.md").read_text()
-    with pytest.raises(SystemExit):
-        main(["add", "--log", str(log), "--task", "lite6_chopsticks", "--model", "M", "--stage", "fly"])
-    assert "one of ['start', 'locate_1'" in capsys.readouterr().err
+    add = ["add", f"--log={log}", "--task=lite6_chopsticks", "--model=MEAT"]
+    assert main([*add, "--stage=put_2", "--efforts=[1,2]"]) == 0
+    assert main([*add, "--stage=2", "--efforts=[3]"]) == 0  # a stage by number: lift_1
+    assert [(trial.stage, trial.efforts) for trial in read_trials(log)] == [(6, [1, 2]), (2, [3])]
+    assert main(["report", f"--log={log}", "--table=table4", f"--output_dir={tmp_path / 'tables'}"]) == 0
+    assert "| MEAT | 100 | 100 | 50 | 50 | 50 | 50 |" in (tmp_path / "tables" / "table4.md").read_text()
+    capsys.readouterr()
     before = log.read_text()
-    with pytest.raises(SystemExit) as raised:  # the table written over the log would lose every trial
-        main(["report", "--log", str(log), "--table", "table4", "--output", str(log)])
-    assert raised.value.code == 2 and f"--output={log} is the input {log}" in capsys.readouterr().err
-    assert log.read_text() == before
+    named = tmp_path / "logs"  # a log that happens to have the table's file name
+    named.mkdir()
+    (named / "table4.md").write_text(before)
+    bad = {
+        "--stage must be a number or one of ['start', 'locate_1'": [*add, "--stage=fly"],
+        "efforts must each be 1..5": [*add, "--stage=put_1", "--efforts=[9]"],
+        "--task must be one of ['lite6_chopsticks'": ["add", f"--log={log}", "--task=transfer_cube",
+                                                       "--model=M", "--stage=1"],
+        "--table must be one of ['table4', 'table5', 'efforts']": ["report", f"--log={log}", "--table=t9"],
+        f"--log={tmp_path / 'no.jsonl'} is not a file": ["report", f"--log={tmp_path / 'no.jsonl'}",
+                                                         "--table=table4"],
+        # The table written over the log would lose every trial.
+        f"--output_dir={named / 'table4.md'} is the input {named / 'table4.md'}": [
+            "report", f"--log={named / 'table4.md'}", "--table=table4", f"--output_dir={named}"
+        ],
+    }  # fmt: skip
+    for expected, argv in bad.items():
+        assert main(argv) == 2, expected
+        err = capsys.readouterr().err
+        assert expected in err and err.count("\n") == 1, err
+    assert log.read_text() == before == (named / "table4.md").read_text()
 
 
 def test_bad_trials_are_refused_naming_the_line(tmp_path):

@@ -12,7 +12,7 @@ out of step.
 Episode k gets the layout `ChopsticksLayout.sample(seed + k)`, the arm at home with the gripper open. While an
 episode runs, every observation's `SceneState` goes through Table 4's stage detector; when it ends (or the
 follower disconnects), the stage and efforts are logged and, with a log, appended as one trial in the
-real-trial format (`evaluation.trials`), so `lerobot-meat-trials report --table table4` prints Table 4.
+real-trial format (`evaluation.trials`), so `lerobot-meat-trials report --table=table4` prints Table 4.
 """
 
 import logging

@@ -1,14 +1,18 @@
 """`lerobot-meat-trials`: mark real Lite 6 trials as they run, then print the paper's Table 4 / 5 and Fig. 12.
 
-lerobot-meat-trials add --log trials.jsonl --task lite6_chopsticks --model MEAT --stage put_1 --efforts 2,1
-lerobot-meat-trials report --log trials.jsonl --table table4
-lerobot-meat-trials report --log trials.jsonl --table efforts
+    lerobot-meat-trials add --log=trials.jsonl --task=lite6_chopsticks --model=MEAT --stage=put_1 \\
+        --efforts='[2,1]'
+    lerobot-meat-trials report --log=trials.jsonl --table=table4 --output_dir=outputs/trials
+    lerobot-meat-trials report --log=trials.jsonl --table=efforts
 """
 
-import argparse
+from __future__ import annotations
+
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
+from lerobot_meat.command_line import Command, CommandError, Subcommands, subcommand
 from lerobot_meat.evaluation.trials import (
     TABLES,
     Trial,
@@ -20,7 +24,9 @@ from lerobot_meat.evaluation.trials import (
 from lerobot_meat.outputs import OutputConflictError, check_outside_inputs
 from lerobot_meat.tasks import TASKS, get_task
 
+PROG = "lerobot-meat-trials"
 REAL_TASKS = sorted(name for name, spec in TASKS.items() if spec.env_type == "lite6_real")
+REPORT_TABLES = [*sorted(TABLES), "efforts"]
 
 
 def parse_stage(task: str, text: str) -> int:
@@ -29,63 +35,101 @@ def parse_stage(task: str, text: str) -> int:
     if text.isdigit():
         return int(text)
     if text not in names:
-        raise ValueError(f"--stage must be a number or one of {list(names)} for {task}, got {text!r}")
+        raise ValueError(
+            f"--stage must be a number or one of {list(names)} (the stages of {task}), got {text!r}"
+        )
     return names.index(text)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The command's subcommands and flags; the docs' commands are parsed with it."""
-    parser = argparse.ArgumentParser(
-        prog="lerobot-meat-trials",
-        description=__doc__.split("\n")[0],
-        epilog="exit status: 0 when the trial is logged or the table written, 2 for a bad flag, stage or log "
-        "line, or an --output that is the --log (one line), 130 on Ctrl-C.",
-    )
-    commands = parser.add_subparsers(dest="command", required=True)
-    add = commands.add_parser("add", help="append one marked trial to the log")
-    add.add_argument("--log", type=Path, required=True)
-    add.add_argument("--task", required=True, choices=REAL_TASKS)
-    add.add_argument("--model", required=True)
-    add.add_argument("--seed", type=int, default=0)
-    add.add_argument("--stage", required=True, help="the last stage reached, by name or number (0: none)")
-    add.add_argument("--efforts", default="", help="attempts per object, comma-separated (e.g. 2,1)")
-    report = commands.add_parser("report", help="print a table from the log")
-    report.add_argument("--log", type=Path, required=True)
-    report.add_argument("--table", required=True, choices=[*sorted(TABLES), "efforts"])
-    report.add_argument("--output", type=Path, default=None, help="also write the table here")
-    return parser
+@dataclass
+class TrialLogConfig:
+    """What both subcommands share: the trial log, one JSON line per trial."""
+
+    log: Path  # the trial log (JSON lines): `add` appends to it (creating it), `report` reads it
+
+
+@dataclass
+class AddTrialConfig(TrialLogConfig):
+    task: str  # the real task (one of the lite6_* tasks)
+    model: str  # the model's name, a row of the table (e.g. MEAT)
+    stage: str  # the last stage reached, by name (put_1) or number (0: none)
+    seed: int = 0  # the model's training seed: the tables' runs
+    efforts: list[int] = field(default_factory=list)  # attempts per object, e.g. '[2,1]'
+
+    def __post_init__(self) -> None:
+        if self.task not in REAL_TASKS:
+            raise ValueError(f"--task must be one of {REAL_TASKS}, got {self.task!r}")
+        self.trial()  # the trial checks its stage and efforts: a bad one is refused before the log is touched
+
+    def trial(self) -> Trial:
+        return Trial(self.task, self.model, parse_stage(self.task, str(self.stage)), self.seed, self.efforts)
+
+
+@dataclass
+class ReportConfig(TrialLogConfig):
+    table: str  # table4, table5 (the rows per model) or efforts (Fig. 12)
+    output_dir: Path | None = None  # also write the table here, as <table>.md
+
+    def __post_init__(self) -> None:
+        if self.table not in REPORT_TABLES:
+            raise ValueError(f"--table must be one of {REPORT_TABLES}, got {self.table!r}")
+
+    @property
+    def output_file(self) -> Path | None:
+        return None if self.output_dir is None else Path(self.output_dir) / f"{self.table}.md"
+
+
+def add_trial(config: AddTrialConfig) -> None:
+    trial = config.trial()
+    append_trial(config.log, trial)
+    print(f"{config.log}: {trial}")
+
+
+def report(config: ReportConfig) -> None:
+    if not Path(config.log).is_file():
+        raise CommandError(f"--log={config.log} is not a file")
+    try:
+        if config.output_file is not None:
+            check_outside_inputs(config.output_file, [config.log], "--output_dir")
+        trials = read_trials(config.log)
+    except (ValueError, OutputConflictError) as error:
+        raise CommandError(str(error)) from error
+    text = efforts_markdown(trials) if config.table == "efforts" else table_markdown(trials, config.table)
+    print(text)
+    if config.output_file is not None:
+        config.output_file.parent.mkdir(parents=True, exist_ok=True)
+        config.output_file.write_text(text)
+
+
+COMMAND = Subcommands(
+    prog=PROG,
+    description=__doc__.split("\n")[0].split(": ", 1)[1],
+    commands={
+        "add": Command(
+            prog=subcommand(PROG, "add"),
+            config_class=AddTrialConfig,
+            run=add_trial,
+            description="append one marked trial to the log",
+            exit_status="exit status: 0 when the trial is logged, 2 for a bad flag, task, stage or efforts "
+            "(one line), 130 on Ctrl-C.",
+        ),
+        "report": Command(
+            prog=subcommand(PROG, "report"),
+            config_class=ReportConfig,
+            run=report,
+            description="print a table from the log (and write it to --output_dir)",
+            exit_status="exit status: 0 when the table is printed (and written), 2 for a bad flag, a "
+            "missing log, a bad log line, or an --output_dir whose table would be the --log (one line), 130 "
+            "on Ctrl-C.",
+        ),
+    },
+    exit_status="exit status: 0 when the trial is logged or the table written, 2 for a bad flag, stage or "
+    "log line, or an --output_dir whose table would be the --log (one line), 130 on Ctrl-C.",
+)
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        _trials(argv)
-    except KeyboardInterrupt:
-        print("lerobot-meat-trials: interrupted", file=sys.stderr)
-        return 130
-    return 0
-
-
-def _trials(argv: list[str] | None) -> None:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        if args.command == "add":
-            efforts = [int(v) for v in args.efforts.split(",") if v.strip()]
-            trial = Trial(args.task, args.model, parse_stage(args.task, args.stage), args.seed, efforts)
-            append_trial(args.log, trial)
-            print(f"{args.log}: {trial}")
-            return
-        if not args.log.is_file():
-            parser.error(f"--log {args.log} is not a file")
-        if args.output is not None:
-            check_outside_inputs(args.output, [args.log], "--output")
-        trials = read_trials(args.log)
-        text = efforts_markdown(trials) if args.table == "efforts" else table_markdown(trials, args.table)
-    except (ValueError, OutputConflictError) as error:
-        parser.error(str(error))
-    print(text)
-    if args.output:
-        args.output.write_text(text)
+    return COMMAND.main(argv)
 
 
 if __name__ == "__main__":
