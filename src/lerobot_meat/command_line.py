@@ -61,6 +61,14 @@ class DatasetConfig:
         return f"local/{Path(self.root).name}"
 
 
+@dataclass
+class PhasedDatasetConfig(DatasetConfig):
+    """`--dataset.phase_column` too: a LeRobotDataset read with its per-frame phase labels, as the held-out
+    chunk error and the routing report read one."""
+
+    phase_column: str | None = None  # the per-frame phase label column (default: phase_index, ... if present)
+
+
 def _innermost_message(error: BaseException) -> str:
     """The message of the error that started it: draccus wraps a config's own `__post_init__` refusal in
     "Couldn't instantiate class ...", which names neither the field nor what is allowed."""

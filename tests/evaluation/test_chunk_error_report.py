@@ -54,67 +54,63 @@ def test_the_command_measures_compares_and_draws(tmp_path, capsys, assert_png):
     files = {}
     for name, seed in (("act", 0), ("act", 1), ("meat", 2), ("meat", 3)):
         torch.manual_seed(seed)
-        path = save_policy_checkpoint(MEATPolicy(tiny_config()), dataset, tmp_path / f"{name}{seed}")
-        out = tmp_path / f"{name}{seed}.json"
-        main(["measure", f"--policy.path={path}", f"--dataset.root={dataset}", f"--output={out}"])
-        files.setdefault(name, []).append(str(out))
-    assert "held-out L1" in capsys.readouterr().out
-    main(
-        [
-            "compare",
-            "--baseline=act",
-            f"--output-dir={tmp_path / 'cmp'}",
-            *(f"{k}={','.join(v)}" for k, v in files.items()),
+        run = tmp_path / f"{name}{seed}"
+        path = save_policy_checkpoint(MEATPolicy(tiny_config()), dataset, run / "pretrained_model")
+        # Into the checkpoint's run folder, as the harness measures: the file beside the checkpoint.
+        flags = [
+            f"--policy.path={path}",
+            f"--dataset.root={dataset}",
+            f"--output_dir={run}",
+            "--batch_size=7",
         ]
-    )
+        assert main(["measure", *flags]) == 0
+        files.setdefault(name, []).append(str(run / "chunk_error.json"))
+    assert "held-out L1" in capsys.readouterr().out
+    models = "--models={" + ", ".join(f"{k}: [{', '.join(v)}]" for k, v in files.items()) + "}"
+    assert main(["compare", "--baseline=act", f"--output_dir={tmp_path / 'cmp'}", models]) == 0
     text = capsys.readouterr().out
     assert "| meat | act | distal |" in text
     summary = json.loads((tmp_path / "cmp" / "chunk_error.json").read_text())
     assert summary["models"]["meat"]["n_seeds"] == 2 and len(summary["differences"]) == 4
     assert_png(tmp_path / "cmp" / "chunk_error_by_position.png")
     assert_png(tmp_path / "cmp" / "decoder_usage_meat.png")
-    # Bad input: the usage line and one error line naming what is wrong.
-    out, act0 = f"--output-dir={tmp_path / 'x'}", files["act"][0]
-    measure = ["measure", "--output=x.json"]
+    # Bad input: one error line naming what is wrong, exit status 2.
+    out, act0, checkpoint = (
+        f"--output_dir={tmp_path / 'x'}",
+        files["act"][0],
+        tmp_path / "act0" / "pretrained_model",
+    )
+    measure, data, ckpt = ["measure", out], f"--dataset.root={dataset}", f"--policy.path={checkpoint}"
+    compare = ["compare", "--baseline=act", out]
     bad = {
-        "not one of the models ['act']": ["compare", "--baseline=dense", out, f"act={act0}"],
-        "holds no LeRobotDataset": [
-            *measure,
-            f"--policy.path={tmp_path / 'act0'}",
-            f"--dataset.root={tmp_path}",
+        "--baseline=dense is not one of the models ['act']": [
+            "compare", "--baseline=dense", out, f"--models={{act: [{act0}]}}"
         ],
-        "no such checkpoint directory": [
-            *measure,
-            f"--policy.path={tmp_path / 'no'}",
-            f"--dataset.root={dataset}",
-        ],
-        "MODEL=FILE": ["compare", "--baseline=act", out, act0],
+        "--models: Failed when parsing value='act=": [*compare, f"--models=act={act0}"],
+        "--models maps each model to its chunk-error files": [*compare, "--models={act: []}"],
+        f"not found: ['{tmp_path / 'no.json'}']": [*compare, f"--models={{act: [{tmp_path / 'no.json'}]}}"],
+        "holds no LeRobotDataset": [*measure, ckpt, f"--dataset.root={tmp_path}"],
+        "no such checkpoint directory": [*measure, f"--policy.path={tmp_path / 'no'}", data],
+        "--policy.path is required": [*measure, data],
+        "--batch_size must be >= 1": [*measure, ckpt, data, "--batch_size=0"],
         # An output onto an input: the checkpoint, the dataset, or the folder of the compared files.
-        f"--output={tmp_path / 'act0'} is the input": [
-            "measure",
-            f"--output={tmp_path / 'act0'}",
-            f"--policy.path={tmp_path / 'act0'}",
-            f"--dataset.root={dataset}",
+        f"--output_dir={checkpoint / 'chunk_error.json'} lies inside the input {checkpoint}": [
+            "measure", f"--output_dir={checkpoint}", ckpt, data
         ],
-        f"--output={dataset / 'e.json'} lies inside the input": [
-            "measure",
-            f"--output={dataset / 'e.json'}",
-            f"--policy.path={tmp_path / 'act0'}",
-            f"--dataset.root={dataset}",
+        f"--output_dir={dataset / 'chunk_error.json'} lies inside the input {dataset}": [
+            "measure", f"--output_dir={dataset}", ckpt, data
         ],
-        f"--output-dir={tmp_path} contains the input": [
-            "compare",
-            "--baseline=act",
-            f"--output-dir={tmp_path}",
-            f"act={act0}",
+        f"--output_dir={tmp_path} contains the input": [
+            "compare", "--baseline=act", f"--output_dir={tmp_path}", f"--models={{act: [{act0}]}}"
         ],
-    }
+    }  # fmt: skip
     for expected, argv in bad.items():
-        with pytest.raises(SystemExit) as raised:
-            main(argv)
-        assert raised.value.code == 2 and expected in capsys.readouterr().err, expected
+        assert main(argv) == 2, expected
+        err = capsys.readouterr().err
+        assert expected in err and err.count("\n") == 1, (expected, err)
     assert not (tmp_path / "x").exists()  # nothing written on bad input
-    assert not (dataset / "e.json").exists() and (tmp_path / "act0" / "model.safetensors").is_file()
+    assert not (dataset / "chunk_error.json").exists() and not (checkpoint / "chunk_error.json").exists()
+    assert (checkpoint / "model.safetensors").is_file()
 
 
 def test_ctrl_c_while_measuring_is_one_line_and_exit_130(tmp_path, capsys, monkeypatch):
@@ -127,10 +123,11 @@ def test_ctrl_c_while_measuring_is_one_line_and_exit_130(tmp_path, capsys, monke
         raise KeyboardInterrupt
 
     monkeypatch.setattr(chunk_error, "measure_chunk_errors", interrupted)
-    out = tmp_path / "e.json"
-    assert main(["measure", f"--policy.path={path}", f"--dataset.root={dataset}", f"--output={out}"]) == 130
+    out = tmp_path / "out"
+    flags = [f"--policy.path={path}", f"--dataset.root={dataset}", f"--output_dir={out}"]
+    assert main(["measure", *flags]) == 130
     assert capsys.readouterr().err.strip().splitlines()[-1] == (
-        "lerobot-meat-chunk-error: interrupted; nothing was written"
+        "lerobot-meat-chunk-error measure: interrupted; nothing was written"
     )
     assert not out.exists()
 

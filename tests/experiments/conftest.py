@@ -68,7 +68,8 @@ class FakeCLIs:
             seed = int(Path(args["policy.path"]).parts[-5].removeprefix("seed_"))
             counts = [[4.0, 3.0, 2.0], [4.0, 4.0, 4.0]]
             sums = [[(1 + k) * (1 + 0.1 * seed) * c for k, c in enumerate(row)] for row in counts]
-            ChunkErrors("ckpt", "act", 3, [0, 1], sums, counts).save(Path(args["output"]))
+            output = Path(args["output_dir"]) / "chunk_error.json"  # measure's fixed file in the run dir
+            ChunkErrors("ckpt", "act", 3, [0, 1], sums, counts).save(output)
         elif name == "lerobot-meat-routing":
             Path(args["output-dir"]).mkdir(parents=True)
             row = {

@@ -114,9 +114,9 @@ def test_the_cpu_plans_commands():
         f"--policy.path={checkpoint}",
         "--dataset.root=/out/data/transfer_cube_heldout",
         "--dataset.repo_id=local/transfer_cube_heldout",
-        "--batch-size=32",
-        "--device=cpu",
-        "--output=/out/runs/transfer_cube/dense_act/seed_2/chunk_error.json",
+        "--batch_size=32",
+        "--policy.device=cpu",
+        "--output_dir=/out/runs/transfer_cube/dense_act/seed_2",
     ]
     assert record_command(plan, OUT, "transfer_cube", heldout=True)[2:6] == [
         "--dataset.root=/out/data/transfer_cube_heldout",

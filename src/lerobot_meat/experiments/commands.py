@@ -226,9 +226,9 @@ def chunk_error_command(plan: Plan, store: RunStore, run: Run) -> list[str]:
         f"--policy.path={store.checkpoint(run)}",
         f"--dataset.root={store.heldout_root(run.task)}",
         f"--dataset.repo_id=local/{run.task}_heldout",
-        f"--batch-size={plan.chunk_error.batch_size}",
-        f"--device={plan.eval.device}",
-        f"--output={store.run_dir(run) / 'chunk_error.json'}",
+        f"--batch_size={plan.chunk_error.batch_size}",
+        f"--policy.device={plan.eval.device}",
+        f"--output_dir={store.run_dir(run)}",  # it writes <run dir>/chunk_error.json
     ]
 
 
