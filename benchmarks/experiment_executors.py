@@ -2,19 +2,21 @@
 
 The plan is the harness tests' tiny one (Transfer Cube, state + object pose, 2 models x 2 seeds, 2 training
 steps, 1 eval episode of 10 steps, routing on 1 episode): each run is mostly the CLIs' start-up. The Ray
-executor runs on a local cluster this script starts first (`--num-cpus` CPUs, no dashboard; its start is
+executor runs on a local cluster this script starts first (`--num_cpus` CPUs, no dashboard; its start is
 timed apart), one CPU per run; each executor records its own dataset.
 
-    HF_HUB_OFFLINE=1 MUJOCO_GL=egl .venv/bin/python benchmarks/experiment_executors.py --num-cpus 2
+    HF_HUB_OFFLINE=1 MUJOCO_GL=egl .venv/bin/python benchmarks/experiment_executors.py --num_cpus=2
 """
 
-import argparse
 import json
 import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
+
+from lerobot_meat.command_line import Command
 
 TINY_PLAN = {
     "name": "tiny_executors",
@@ -41,11 +43,20 @@ TINY_PLAN = {
 }
 
 
+@dataclass
+class ExecutorsBenchmarkConfig:
+    num_cpus: int = 2  # CPUs of the local Ray cluster
+
+    def __post_init__(self) -> None:
+        if self.num_cpus < 1:
+            raise ValueError(f"--num_cpus must be at least 1, got {self.num_cpus}")
+
+
 def run_plan(plan: Path, out: Path, *extra: str) -> float:
     out.mkdir(parents=True)
-    argv = [sys.executable, "-m", "lerobot_meat.experiments", "run", str(plan), "--output-dir", str(out)]
+    argv = [sys.executable, "-m", "lerobot_meat.experiments", "run", f"--plan={plan}", f"--output_dir={out}"]
     start = time.monotonic()
-    result = subprocess.run([*argv, "--no-progress", *extra], capture_output=True, text=True, check=False)
+    result = subprocess.run([*argv, "--progress=false", *extra], capture_output=True, text=True, check=False)
     seconds = time.monotonic() - start
     if result.returncode != 0:
         sys.exit(f"{' '.join(argv)} failed:\n{result.stderr[-3000:]}")
@@ -55,10 +66,7 @@ def run_plan(plan: Path, out: Path, *extra: str) -> float:
     return seconds
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--num-cpus", type=int, default=2)
-    args = parser.parse_args()
+def benchmark(config: ExecutorsBenchmarkConfig) -> None:
     import ray
 
     rows = []
@@ -66,12 +74,12 @@ def main() -> None:
         plan = Path(tmp) / "plan.json"
         plan.write_text(json.dumps(TINY_PLAN))
         start = time.monotonic()
-        context = ray.init(address="local", num_cpus=args.num_cpus, include_dashboard=False)
+        context = ray.init(address="local", num_cpus=config.num_cpus, include_dashboard=False)
         rows.append(("Ray cluster start (ray.init, local)", time.monotonic() - start))
         try:
             address = context.address_info["address"]
-            rows.append(("ray executor", run_plan(plan, Path(tmp) / "ray", "--executor=ray",
-                                                  f"--ray-address={address}")))  # fmt: skip
+            rows.append(("ray executor", run_plan(plan, Path(tmp) / "ray", "--executor.type=ray",
+                                                  f"--executor.ray_address={address}")))  # fmt: skip
         finally:
             ray.shutdown()
         rows.append(("local executor", run_plan(plan, Path(tmp) / "local")))
@@ -80,5 +88,12 @@ def main() -> None:
         print(f"| {label} | {seconds:.1f} |")
 
 
+COMMAND = Command(
+    prog="benchmarks/experiment_executors.py",
+    config_class=ExecutorsBenchmarkConfig,
+    run=benchmark,
+    description=__doc__.split("\n")[0],
+)
+
 if __name__ == "__main__":
-    main()
+    sys.exit(COMMAND.main())

@@ -1,6 +1,6 @@
 # CPU-scale plan, both Table 1 tasks: cpu_transfer_cube.yaml plus scripted Insertion (same models, seeds,
 # dims and eval protocol). 2 tasks x 4 models x 3 seeds = 24 runs.
-#   .venv/bin/python -m lerobot_meat.experiments run examples/plans/cpu_both_tasks.yaml
+#   .venv/bin/python -m lerobot_meat.experiments run --plan=examples/plans/cpu_both_tasks.yaml
 # The scripted Insertion policy reaches reward 4 in 49 of seeds 0-49 (docs/scripted_data.md); the dataset
 # keeps every episode (only_success false), so 1 of its 50 demonstrations stops short of the pin.
 # Ablations (optional; uncomment to add 3 runs per task each):

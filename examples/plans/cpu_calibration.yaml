@@ -8,7 +8,8 @@
 # (docs/benchmark_runs/cpu_2026-12-14_transfer_cube_4_models.md says which
 # finished; MEAT aux-free seeds 5-6 are listed by the seed list but not part of that registration). Each run
 # is started like this:
-#   .venv/bin/python -m lerobot_meat.experiments run examples/plans/cpu_calibration.yaml --only 'transfer_cube/act/seed_0'
+#   .venv/bin/python -m lerobot_meat.experiments run --plan=examples/plans/cpu_calibration.yaml \
+#       --only='[transfer_cube/act/seed_0]'
 # The plan records its own dataset (the same seeds 0..49, so the same layouts; trajectories recorded before the
 # lockstep runner differ slightly, docs/scripted_data.md). To compare on exactly cpu_transfer_cube's
 # demonstrations, link its dataset first:

@@ -1,6 +1,6 @@
 # CPU-scale plan: scripted Franka Kitchen (D4RL's "complete" task set in order: microwave, kettle, light
 # switch, slide cabinet), robot joints + object joints, no camera, 4 models x 3 seeds, 50 eval episodes.
-#   .venv/bin/python -m lerobot_meat.experiments run examples/plans/cpu_kitchen.yaml
+#   .venv/bin/python -m lerobot_meat.experiments run --plan=examples/plans/cpu_kitchen.yaml
 # D4RL's partial/mixed task set (microwave, kettle, bottom burner, light switch) instead: set the dataset's
 # `subtasks: partial` (marked below), with another output_dir; the eval env's `tasks_to_complete` follows it.
 # The Kitchen env rewards the number of subtasks completed, so the stage table's columns are p1..p4.

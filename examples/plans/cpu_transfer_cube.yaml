@@ -1,6 +1,6 @@
 # CPU-scale plan: scripted Transfer Cube, the setup of examples/demo.sh (robot state + object pose, no
 # camera, so training needs no ResNet and evaluation no rendering), 4 models x 3 seeds, 50 eval episodes.
-#   .venv/bin/python -m lerobot_meat.experiments run examples/plans/cpu_transfer_cube.yaml
+#   .venv/bin/python -m lerobot_meat.experiments run --plan=examples/plans/cpu_transfer_cube.yaml
 # 2000 steps / batch 16 / dim 128 are the demo's values; cpu_calibration.yaml runs ACT at 4000 steps on the
 # same setting to check whether more training lifts ACT's Transfer success
 # (docs/benchmark_runs/cpu_2026-12-14_transfer_cube_4_models.md, "Calibration").

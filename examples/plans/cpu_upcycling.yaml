@@ -5,7 +5,7 @@
 #   act_continued   lerobot-train --policy.path=<act checkpoint>
 #   meat_upcycled   lerobot-meat-upcycle (every expert from ACT's FFN, no shared expert: its actions at
 #                   step 0 are exactly ACT's), then lerobot-train --policy.path=<upcycled checkpoint>
-#   .venv/bin/python -m lerobot_meat.experiments run examples/plans/cpu_upcycling.yaml
+#   .venv/bin/python -m lerobot_meat.experiments run --plan=examples/plans/cpu_upcycling.yaml
 # A FLOP-matched dense arm is left out: a dense ACT cannot start from the checkpoint at another FFN width
 # without a choice of how to widen it, which would be a method of its own. docs/upcycling.md.
 name: cpu_upcycling

@@ -2,7 +2,7 @@
 # 120x160 (the cube is about 4x4 pixels there; docs/figures/vision_pilot_top_120x160_x3.png is a frame
 # scaled x3) plus robot state, no object pose; ResNet18 from random weights (no ImageNet weights offline).
 # The encoder then routes 4 x 5 = 20 image-feature tokens per frame besides the latent and state tokens.
-#   .venv/bin/python -m lerobot_meat.experiments run examples/plans/cpu_vision_pilot.yaml
+#   .venv/bin/python -m lerobot_meat.experiments run --plan=examples/plans/cpu_vision_pilot.yaml
 # train.steps: the state-only plans' 2000 already takes ACT well above zero on Touch and Lift in both seeds
 # (docs/benchmark_runs/cpu_2026-12-22_image_pilot.md), so it stays.
 name: cpu_vision_pilot

@@ -1,5 +1,5 @@
 # GPU-scale plan with the paper's settings (Tables 9 and 11), ready for one CUDA GPU; NOT run yet.
-#   .venv/bin/python -m lerobot_meat.experiments run examples/plans/gpu_paper.yaml
+#   .venv/bin/python -m lerobot_meat.experiments run --plan=examples/plans/gpu_paper.yaml
 # Observation: one 480x640 top camera + robot state (no object pose), ResNet18 with ImageNet weights
 # (pretrained_backbone_weights left at its default, so the first run needs the torchvision weights cached
 # or Hub/Internet access). Transformer: dim 512, 8 heads, ff 3200, 4 encoder / 7 decoder / 4 VAE-encoder
@@ -23,7 +23,7 @@
 # 0.4-1.2 s/step: 35-100 min per run, 13-40 GPU-hours for the 24 runs (ACT and dense ACT are cheaper than
 # MEAT). Evaluation: 24 x 50 rollouts x 400-500 steps with 480x640 rendering on CPU (aloha_fast), order
 # 0.5-1 h per run on 16 cores, i.e. about as much again. Re-derive from a measured s/step
-# (e.g. --only 'transfer_cube/meat/seed_0' with train.steps: 200) before booking the machine.
+# (e.g. --only='[transfer_cube/meat/seed_0]' with train.steps: 200) before booking the machine.
 name: gpu_paper
 description: MEAT paper protocol (Tables 1/3/9/11), ALOHA Transfer Cube and Insertion, one top camera
 output_dir: outputs/experiments/gpu_paper
@@ -55,8 +55,8 @@ routing:
   enabled: true
   episodes: 10
 timeout_s: 43200            # 12 h per command at most
-# On a Ray cluster (docs/ray.md): run ... --executor ray --ray-address HEAD:6379 --output-dir /mnt/shared/DIR,
-# or set it here (the flags still override it):
+# On a Ray cluster (docs/ray.md): run ... --executor.type=ray --executor.ray_address=HEAD:6379
+# --output_dir=/mnt/shared/DIR, or set it here (each --executor.* flag given still overrides its field):
 # executor: {type: ray, ray_address: "HEAD:6379", gpus_per_run: 1, cpus_per_run: 8}
 policy_flags:
   dim_model: 512

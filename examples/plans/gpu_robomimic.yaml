@@ -1,5 +1,5 @@
 # GPU-scale plan for the paper's Table 2: RoboMimic Tool Hang and Transport, proficient-human demos; NOT run yet.
-#   .venv/bin/python -m lerobot_meat.experiments run examples/plans/gpu_robomimic.yaml
+#   .venv/bin/python -m lerobot_meat.experiments run --plan=examples/plans/gpu_robomimic.yaml
 # Needs the `robomimic` extra and robomimic's v1.5 ph low-dim files (docs/robomimic.md says how to get them);
 # the dataset stage converts them (lerobot-meat-convert robomimic), re-rendering agentview at 480x640 from
 # the states. Observation: one 480x640 agentview camera + the per-arm end-effector state, as the paper's
@@ -31,7 +31,7 @@
 #   10 envs in their own processes (use_async_envs, 16 cores) divide that by up to 10 (~6 h). With
 #   MUJOCO_GL=egl on the NVIDIA GPU rendering runs on the GPU and a step should approach the physics-only
 #   0.02-0.04 s (not measured here: no GPU).
-# Re-measure s/step with --only 'tool_hang/meat/seed_0' and train.steps: 200 before booking the machine.
+# Re-measure s/step with --only='[tool_hang/meat/seed_0]' and train.steps: 200 before booking the machine.
 name: gpu_robomimic
 description: MEAT paper Table 2, RoboMimic Tool Hang and Transport (ph), agentview 480x640
 output_dir: outputs/experiments/gpu_robomimic

@@ -8,7 +8,7 @@ EXTRAS = {
     "robomimic": "the RoboMimic tasks on robosuite (the robomimic env, re-rendering robomimic datasets)",
     "lite6": "the real UFactory Lite 6 arm (xarm-python-sdk)",
     "peft": "LoRA and the other adapters of lerobot-train --peft.*",
-    "ray": "the Ray executor of lerobot-meat-experiment (--executor ray)",
+    "ray": "the Ray executor of lerobot-meat-experiment (--executor.type=ray)",
 }
 
 

@@ -13,7 +13,7 @@ PLANS = Path(__file__).resolve().parents[2] / "examples" / "plans"
 
 
 def test_validate_prints_the_runs_and_resolved_flags(capsys):
-    assert main(["validate", str(PLANS / "cpu_transfer_cube.yaml")]) == 0
+    assert main(["validate", f"--plan={PLANS / 'cpu_transfer_cube.yaml'}"]) == 0
     out = capsys.readouterr().out
     assert "plan cpu_transfer_cube: 12 runs (1 tasks x 4 models x 3 seeds)" in out
     assert "  dense_act: --policy.type=act dim_model=128" in out and "dim_feedforward=1536" in out
@@ -23,15 +23,21 @@ def test_an_invalid_plan_exits_2_naming_the_field(tmp_path, plan_dict, capsys):
     plan_dict["eval"]["n_episodes"] = 0
     path = tmp_path / "plan.json"
     path.write_text(json.dumps(plan_dict))
-    assert main(["run", str(path)]) == 2
-    assert "plan field 'eval.n_episodes' must be >= 1" in capsys.readouterr().err
-    assert main(["validate", str(tmp_path / "missing.yaml")]) == 2
+    assert main(["run", f"--plan={path}"]) == 2
+    assert capsys.readouterr().err == (
+        f"lerobot-meat-experiment run: error: invalid plan {path}: "
+        "plan field 'eval.n_episodes' must be >= 1, got 0\n"
+    )
+    assert main(["validate", f"--plan={tmp_path / 'missing.yaml'}"]) == 2
+    assert capsys.readouterr().err.startswith(
+        f"lerobot-meat-experiment validate: error: invalid plan {tmp_path}"
+    )
 
 
 def test_dry_run_prints_the_selected_commands_and_writes_nothing(tmp_path, capsys):
     out = tmp_path / "out"
-    argv = ["run", str(PLANS / "cpu_both_tasks.yaml"), "--output-dir", str(out), "--dry-run"]
-    assert main([*argv, "--only", "insertion/meat/seed_1"]) == 0
+    argv = ["run", f"--plan={PLANS / 'cpu_both_tasks.yaml'}", f"--output_dir={out}", "--dry_run=true"]
+    assert main([*argv, "--only=[insertion/meat/seed_1]"]) == 0
     printed = capsys.readouterr().out
     assert printed.count("lerobot-train ") == 1 and "# insertion/meat/seed_1 routing" in printed
     assert "# dataset insertion" in printed and "# dataset transfer_cube" not in printed
@@ -43,7 +49,7 @@ def test_aggregate_writes_the_results_of_what_exists(tmp_path, plan_dict, write_
     path = tmp_path / "plan.json"
     path.write_text(json.dumps(plan_dict))
     write_run(tmp_path / "out", "transfer_cube", "act", 0, [4.0, 2.0])
-    assert main(["aggregate", str(path), "--output-dir", str(tmp_path / "out")]) == 0
+    assert main(["aggregate", f"--plan={path}", f"--output_dir={tmp_path / 'out'}"]) == 0
     printed = capsys.readouterr().out
     assert "| act | 100.0 | 100.0 | 50.0 | 1 | 2 |" in printed and "## Not run yet (1)" in printed
     assert json.loads((tmp_path / "out" / "results.json").read_text())["pending"] == [
@@ -62,24 +68,24 @@ def test_run_exits_1_naming_each_failed_run_and_its_real_error(
     error = "lerobot-train: error: unrecognized arguments: --policy.load_balancin=aux_free"
     fake = fake_clis(fail={"--policy.type=meat": f"{usage}\n{error}\n"})
     monkeypatch.setattr(cli, "make_executor", lambda plan, args: quiet(fake))
-    argv = ["run", str(path), "--output-dir", str(tmp_path / "out"), "--no-progress"]
+    argv = ["run", f"--plan={path}", f"--output_dir={tmp_path / 'out'}", "--progress=false"]
     assert main(argv) == 1
     captured = capsys.readouterr()
     last = captured.err.strip().splitlines()[-1]
     assert last == (
-        "lerobot-meat-experiment: 1 of 2 runs failed: transfer_cube/meat/seed_0 "
+        "lerobot-meat-experiment run: 1 of 2 runs failed: transfer_cube/meat/seed_0 "
         f"(train exited with code 1: {error})"
     )
     assert f"| transfer_cube/meat/seed_0 | train | train exited with code 1: {error} |" in captured.out
-    # a failed run skipped by --skip-failed is still a failure of the plan; once it succeeds, 0
-    assert main([*argv, "--skip-failed"]) == 1
+    # a failed run skipped by --skip_failed is still a failure of the plan; once it succeeds, 0
+    assert main([*argv, "--skip_failed=true"]) == 1
     monkeypatch.setattr(cli, "make_executor", lambda plan, args: quiet(fake_clis()))
     assert main(argv) == 0
 
 
 def test_python_dash_m_runs_the_cli():
     result = subprocess.run(
-        [sys.executable, "-m", "lerobot_meat.experiments", "validate", str(PLANS / "gpu_paper.yaml")],
+        [sys.executable, "-m", "lerobot_meat.experiments", "validate", f"--plan={PLANS / 'gpu_paper.yaml'}"],
         capture_output=True,
         text=True,
         check=False,
@@ -100,7 +106,9 @@ def test_tiny_plan_end_to_end_with_the_real_clis(tmp_path, plan_dict, capsys):
     plan_path = tmp_path / "plan.json"
     plan_path.write_text(json.dumps(plan_dict))
     out = tmp_path / "out"
-    assert main(["run", str(plan_path), "--output-dir", str(out), "--no-progress"]) == 1  # a run failed
+    assert (
+        main(["run", f"--plan={plan_path}", f"--output_dir={out}", "--progress=false"]) == 1
+    )  # a run failed
 
     runs = out / "runs" / "transfer_cube"
     statuses = {m: json.loads((runs / m / "seed_0" / "status.json").read_text()) for m in models}
@@ -119,7 +127,7 @@ def test_tiny_plan_end_to_end_with_the_real_clis(tmp_path, plan_dict, capsys):
     # A second invocation: finished runs keep their status and logs untouched; the failed one is not retried.
     logs = {m: (runs / m / "seed_0" / "train.stdout.log").stat().st_mtime_ns for m in ("act", "meat")}
     capsys.readouterr()
-    argv = ["run", str(plan_path), "--output-dir", str(out), "--no-progress", "--skip-failed"]
+    argv = ["run", f"--plan={plan_path}", f"--output_dir={out}", "--progress=false", "--skip_failed=true"]
     assert main(argv) == 1  # the failed run is still failed
     assert "3 runs: 2 done (3 skipped" in capsys.readouterr().out
     for model in ("act", "meat"):
@@ -142,7 +150,7 @@ def test_models_started_from_an_act_run_continue_it_or_upcycle_it_with_the_real_
     plan_path = tmp_path / "plan.json"
     plan_path.write_text(json.dumps(plan_dict))
     out = tmp_path / "out"
-    assert main(["run", str(plan_path), "--output-dir", str(out), "--no-progress"]) == 0
+    assert main(["run", f"--plan={plan_path}", f"--output_dir={out}", "--progress=false"]) == 0
 
     runs = out / "runs" / "transfer_cube"
     for model in plan_dict["models"]:
@@ -172,7 +180,13 @@ def test_a_run_whose_start_is_missing_fails_naming_it(tmp_path, plan_dict):
     plan_path = tmp_path / "plan.json"
     plan_path.write_text(json.dumps(plan_dict))
     out = tmp_path / "out"
-    argv = ["run", str(plan_path), "--output-dir", str(out), "--no-progress", "--only", "*/meat_upcycled/*"]
+    argv = [
+        "run",
+        f"--plan={plan_path}",
+        f"--output_dir={out}",
+        "--progress=false",
+        "--only=['*/meat_upcycled/*']",
+    ]
     main(argv)
     status = json.loads((out / "runs/transfer_cube/meat_upcycled/seed_0/status.json").read_text())
     assert status["failed_stage"] == "upcycle"

@@ -18,7 +18,7 @@ PLANS = Path(__file__).resolve().parents[2] / "examples" / "plans"
 
 @pytest.mark.parametrize("path", sorted(PLANS.glob("*.yaml")), ids=lambda path: path.stem)
 def test_the_example_plans_pass(path, capsys):
-    assert main(["validate", str(path)]) == 0
+    assert main(["validate", f"--plan={path}"]) == 0
 
 
 @pytest.mark.parametrize(
@@ -67,11 +67,12 @@ def test_a_misspelt_type_or_flag_is_refused_naming_the_field(plan_dict, tmp_path
     path = tmp_path / "plan.json"
     path.write_text(json.dumps(plan_dict))
     for argv in (
-        ["validate", str(path)],
-        ["run", str(path), "--dry-run", "--output-dir", str(tmp_path / "o")],
+        ["validate", f"--plan={path}"],
+        ["run", f"--plan={path}", "--dry_run=true", f"--output_dir={tmp_path / 'o'}"],
     ):
         assert main(argv) == 2
-        assert capsys.readouterr().err.startswith(f"lerobot-meat-experiment: invalid plan {path}: plan field")
+        error = capsys.readouterr().err
+        assert error.startswith(f"lerobot-meat-experiment {argv[0]}: error: invalid plan {path}: plan field")
     assert not (tmp_path / "o").exists()
 
 
@@ -143,12 +144,12 @@ def test_a_misspelt_command_flag_is_refused_naming_the_field(plan_dict, tmp_path
     path = tmp_path / "plan.json"
     path.write_text(json.dumps(plan_dict))
     for argv in (
-        ["validate", str(path)],
-        ["run", str(path), "--dry-run", "--output-dir", str(tmp_path / "o")],
+        ["validate", f"--plan={path}"],
+        ["run", f"--plan={path}", "--dry_run=true", f"--output_dir={tmp_path / 'o'}"],
     ):
         assert main(argv) == 2
         error = capsys.readouterr().err
-        assert error.startswith(f"lerobot-meat-experiment: invalid plan {path}: plan field")
+        assert error.startswith(f"lerobot-meat-experiment {argv[0]}: error: invalid plan {path}: plan field")
         assert re.search(message, error)
     assert not (tmp_path / "o").exists()
 
@@ -175,4 +176,4 @@ def test_correct_command_flags_pass(plan_dict, tmp_path, capsys):
     check_flag_fields(parse_plan(plan_dict))
     path = tmp_path / "plan.json"
     path.write_text(json.dumps(plan_dict))
-    assert main(["validate", str(path)]) == 0
+    assert main(["validate", f"--plan={path}"]) == 0

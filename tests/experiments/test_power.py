@@ -34,7 +34,7 @@ def test_the_seeds_command_sizes_every_pair(capsys):
     from lerobot_meat.experiments.cli import main
 
     rates = {"act": [0.24, 0.16, 0.10, 0.28], "meat": [0.34, 0.24, 0.22, 0.28]}
-    argv = ["seeds", *(f"--rates={m}={','.join(map(str, r))}" for m, r in rates.items()), "--episodes=50"]
+    argv = ["seeds", f"--rates={rates}", "--episodes=50"]  # a Python dict is YAML's flow mapping too
     assert main(argv) == 0
     a, b = seed_spread("act", rates["act"], 50), seed_spread("meat", rates["meat"], 50)
     expected = [seeds_needed(b, a, d, 50, power=p) for d in (0.05, 0.10) for p in (0.5, 0.8)]
@@ -42,7 +42,23 @@ def test_the_seeds_command_sizes_every_pair(capsys):
         f"| meat | act | {expected[0]} / {expected[1]} | {expected[2]} / {expected[3]} |"
         in capsys.readouterr().out
     )
-    assert main(["seeds", "--rates=act=0.2,x", "--episodes=50"]) == 2
-    assert main(["seeds", "--rates=act=0.2,0.3"]) == 2  # episodes are needed with --rates
-    assert main(["seeds", "--rates=act=0.2,0.3", "--episodes=50", "--compare=meat:act"]) == 2
-    assert "MODEL:REFERENCE" in capsys.readouterr().err
+    # --compare picks the pairs (here the reverse one), --difference the differences sized
+    assert main([*argv, "--compare=[[act, meat]]", "--difference=[10]"]) == 0
+    out = capsys.readouterr().out
+    assert "| model | reference | 10 pp |" in out and "| meat | act |" not in out
+    assert f"| act | meat | {seeds_needed(a, b, 0.10, 50, power=0.5)} / " in out
+
+    def refused(*flags: str) -> str:
+        assert main(["seeds", *flags]) == 2
+        return capsys.readouterr().err
+
+    assert "--rates.act.1: Couldn't parse 'x' into a float" in refused(
+        "--rates={act: [0.2, x]}", "--episodes=50"
+    )
+    assert "--rates needs --episodes" in refused("--rates={act: [0.2, 0.3]}")
+    assert "seeds needs --plan or --rates" in refused("--episodes=50")
+    assert "seeds needs --plan or --rates" in refused("--plan=plan.yaml", "--rates={act: [0.2, 0.3]}")
+    assert "--difference must be a non-empty list of positive pp" in refused(*argv[1:], "--difference=[0]")
+    error = refused("--rates={act: [0.2, 0.3]}", "--episodes=50", "--compare=[[meat, act]]")
+    assert error == "lerobot-meat-experiment seeds: error: --compare names ['meat'], which have no rates: " \
+        "pairs of ['act']\n"  # fmt: skip

@@ -1,22 +1,24 @@
 """`lerobot-meat-experiment`: run, aggregate or validate an experiment plan.
 
-lerobot-meat-experiment run PLAN [--only 'transfer_cube/meat*/*'] [--skip-failed] [--output-dir DIR]
-lerobot-meat-experiment run PLAN --dry-run     # print the commands, run nothing
-lerobot-meat-experiment run PLAN --executor ray [--ray-address HOST:PORT] [--gpus-per-run G]
-    [--cpus-per-run C] [--max-parallel M] --output-dir /shared/DIR   # every run a Ray task
-lerobot-meat-experiment aggregate PLAN         # results.md / results.json from what exists
-lerobot-meat-experiment validate PLAN          # check the plan, print its runs and models' flags
-lerobot-meat-experiment seeds PLAN             # seeds needed to resolve 5 / 10 pp, from its runs' spread
-lerobot-meat-experiment seeds --rates act=0.24,0.16,0.10 --rates meat=0.34,0.24,0.22 --episodes 50
+    lerobot-meat-experiment run --plan=PLAN [--only='[transfer_cube/meat*/*]'] [--skip_failed=true] \\
+        [--output_dir=DIR]
+    lerobot-meat-experiment run --plan=PLAN --dry_run=true     # print the commands, run nothing
+    lerobot-meat-experiment run --plan=PLAN --executor.type=ray [--executor.ray_address=HOST:PORT] \\
+        [--executor.gpus_per_run=G] [--executor.cpus_per_run=C] [--executor.max_parallel=M] \\
+        --output_dir=/shared/DIR                                # every run a Ray task
+    lerobot-meat-experiment aggregate --plan=PLAN   # results.md / results.json from what exists
+    lerobot-meat-experiment validate --plan=PLAN    # check the plan, print its runs and models' flags
+    lerobot-meat-experiment seeds --plan=PLAN       # seeds needed to resolve 5 / 10 pp, from its runs' spread
+    lerobot-meat-experiment seeds --rates='{act: [0.24, 0.16, 0.10], meat: [0.34, 0.24, 0.22]}' --episodes=50
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
-from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
+from lerobot_meat.command_line import Command, CommandError, Subcommands, subcommand
 from lerobot_meat.experiments.commands import flag_value
 from lerobot_meat.experiments.execute import dry_run, execute_plan
 from lerobot_meat.experiments.executors import Executor, ExecutorError, LocalExecutor
@@ -30,67 +32,95 @@ from lerobot_meat.experiments.store import RunStore, error_line
 PROG = "lerobot-meat-experiment"
 EXIT_CODES = (
     "exit status: 0 when every selected run is done, 1 when any failed (including one failed before and "
-    "skipped by --skip-failed; stderr's last line names each with its last error line), 2 for a bad plan "
-    "or flag, 130 on Ctrl-C (no unfinished run is marked done)"
+    "skipped by --skip_failed=true; stderr's last line names each with its last error line), 2 for a bad "
+    "plan or flag (one line), 130 on Ctrl-C (no unfinished run is marked done)"
 )
+DONE_OR_BAD = "exit status: 0 when done, 2 for a bad plan or flag (one line), 130 on Ctrl-C"
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog=PROG,
-        description="A resumable experiment harness for MEAT against ACT (paper Tables 1 and 3).",
-        epilog=EXIT_CODES,
-    )
-    commands = parser.add_subparsers(dest="command", required=True)
-    run = commands.add_parser(
-        "run", help="execute the plan's runs (finished ones are skipped), then aggregate", epilog=EXIT_CODES
-    )
-    run.add_argument("plan", type=Path)
-    run.add_argument("--output-dir", type=Path, default=None, help="default: the plan's output_dir")
-    run.add_argument(
-        "--only",
-        nargs="+",
-        default=None,
-        metavar="GLOB",
-        help="run ids to execute, e.g. 'transfer_cube/meat*/*'",
-    )
-    run.add_argument("--dry-run", action="store_true", help="print the commands, execute nothing")
-    run.add_argument("--skip-failed", action="store_true", help="do not retry runs that failed before")
-    run.add_argument("--no-progress", action="store_true")
-    run.add_argument(
-        "--executor", choices=EXECUTOR_TYPES, default=None, help="default: the plan's executor.type (local)"
-    )
-    run.add_argument("--ray-address", default=None, help="HOST:PORT, ray://HOST:PORT, auto")
-    run.add_argument("--gpus-per-run", type=float, default=None, help="default: 1 when training on cuda")
-    run.add_argument("--cpus-per-run", type=float, default=None, help="default: 1")
-    run.add_argument("--max-parallel", type=int, default=None, help="default: as many as the cluster fits")
-    aggregate = commands.add_parser("aggregate", help="tables from the runs that exist")
-    aggregate.add_argument("plan", type=Path)
-    aggregate.add_argument("--output-dir", type=Path, default=None)
-    validate = commands.add_parser("validate", help="check a plan and print its runs")
-    validate.add_argument("plan", type=Path)
-    seeds = commands.add_parser(
-        "seeds", help="seeds per model needed to resolve a final-stage difference, from measured spread"
-    )
-    seeds.add_argument(
-        "plan", type=Path, nargs="?", help="take per-seed rates from this plan's finished runs"
-    )
-    seeds.add_argument("--output-dir", type=Path, default=None)
-    seeds.add_argument(
-        "--rates", action="append", default=[], metavar="MODEL=R1,R2,...",
-        help="per-seed final-stage success rates (fractions) of one model, instead of a plan's",
-    )  # fmt: skip
-    seeds.add_argument(
-        "--compare", action="append", default=[], metavar="MODEL:REFERENCE",
-        help="pairs to size (default: the plan's comparisons; with --rates every model against the first)",
-    )  # fmt: skip
-    seeds.add_argument("--task", default=None, help="the plan's task (default: its first)")
-    seeds.add_argument("--episodes", type=int, default=None, help="evaluation episodes per seed")
-    seeds.add_argument("--difference", type=float, nargs="+", default=[5.0, 10.0], help="in pp")
-    return parser
+# --- the configs: what the subcommands share is one base class each ----------------------------------------
+@dataclass
+class PlanConfig:
+    plan: Path  # the experiment plan, a YAML or JSON file
 
 
-def print_plan(plan: Plan) -> None:
+@dataclass
+class StoreConfig(PlanConfig):
+    output_dir: Path | None = None  # the run store; default: the plan's output_dir
+
+
+@dataclass
+class ExecutorConfig:
+    """`--executor.*`: the plan's `executor:` section, field for field; a flag given overrides its value."""
+
+    type: str | None = None  # local or ray; default: the plan's (local)
+    ray_address: str | None = None  # HOST:PORT, ray://HOST:PORT, auto
+    gpus_per_run: float | None = None  # default: the plan's, else 1 when training on cuda
+    cpus_per_run: float | None = None  # default: the plan's, else 1
+    max_parallel: int | None = None  # default: the plan's, else as many as the cluster fits
+
+    def __post_init__(self) -> None:
+        if self.type is not None and self.type not in EXECUTOR_TYPES:
+            raise ValueError(f"--executor.type must be one of {list(EXECUTOR_TYPES)}, got {self.type!r}")
+        if self.gpus_per_run is not None and self.gpus_per_run < 0:
+            raise ValueError(f"--executor.gpus_per_run must be >= 0, got {self.gpus_per_run}")
+        if self.cpus_per_run is not None and self.cpus_per_run <= 0:
+            raise ValueError(f"--executor.cpus_per_run must be > 0, got {self.cpus_per_run}")
+        if self.max_parallel is not None and self.max_parallel < 1:
+            raise ValueError(f"--executor.max_parallel must be >= 1, got {self.max_parallel}")
+
+    def given(self) -> dict[str, object]:
+        """The Ray settings given as flags (type aside), by field name."""
+        return {f.name: getattr(self, f.name) for f in fields(self)
+                if f.name != "type" and getattr(self, f.name) is not None}  # fmt: skip
+
+
+@dataclass
+class RunConfig(StoreConfig):
+    only: list[str] | None = None  # run ids to execute, globs: '[transfer_cube/meat*/*]'
+    dry_run: bool = False  # print the commands, execute nothing
+    skip_failed: bool = False  # do not retry runs that failed before
+    progress: bool = True  # a progress bar over the runs
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)
+
+
+@dataclass
+class SeedsConfig(StoreConfig):
+    plan: Path | None = None  # take per-seed rates from this plan's finished runs
+    # per-seed final-stage success rates (fractions) per model, instead of a plan's: '{act: [0.24, 0.16]}'
+    rates: dict[str, list[float]] = field(default_factory=dict)
+    # [model, reference] pairs to size; default: the plan's comparisons, with --rates each against the first
+    compare: list[tuple[str, str]] = field(default_factory=list)
+    task: str | None = None  # the plan's task; default: its first
+    episodes: int | None = None  # evaluation episodes per seed; default: the plan's
+    difference: list[float] = field(default_factory=lambda: [5.0, 10.0])  # true differences to resolve, pp
+
+    def __post_init__(self) -> None:
+        if (self.plan is None) == (not self.rates):
+            raise ValueError("seeds needs --plan or --rates (one of them)")
+        if self.rates and self.episodes is None:
+            raise ValueError("--rates needs --episodes (evaluation episodes per seed)")
+        if self.episodes is not None and self.episodes < 1:
+            raise ValueError(f"--episodes must be at least 1, got {self.episodes}")
+        if not self.difference or any(d <= 0 for d in self.difference):
+            raise ValueError(f"--difference must be a non-empty list of positive pp, got {self.difference}")
+
+
+# --- the subcommands ----------------------------------------------------------------------------------------
+def read_plan(config: PlanConfig, check_fields: bool = False) -> Plan:
+    """The plan, with its models' `--policy.*` and the commands' flags checked when it is to run."""
+    try:
+        plan = load_plan(config.plan)
+        if check_fields:
+            check_policy_fields(plan)
+            check_flag_fields(plan)
+    except (PlanError, OSError) as error:
+        raise CommandError(f"invalid plan {config.plan}: {error}") from error
+    return plan
+
+
+def validate(config: PlanConfig) -> None:
+    plan = read_plan(config, check_fields=True)
     runs = plan.runs()
     print(f"plan {plan.name}: {len(runs)} runs ({len(plan.tasks)} tasks x {len(plan.models)} models x "
           f"{len(plan.seeds)} seeds)")  # fmt: skip
@@ -99,50 +129,100 @@ def print_plan(plan: Plan) -> None:
         print(f"  {name}: --policy.type={model.type} {flags}")
 
 
-def print_seeds_needed(args: argparse.Namespace, plan: Plan | None) -> int:
+def make_executor(plan: Plan, config: RunConfig) -> Executor:
+    """The executor the flags ask for, the plan's `executor:` section filling in what they leave out."""
+    spec, flags = plan.executor, config.executor
+    given = flags.given()
+    if (flags.type or spec.type) != "ray":
+        if given:
+            named = ", ".join(f"--executor.{name}" for name in given)
+            raise ExecutorError(f"{named} need --executor.type=ray (or executor.type: ray in the plan)")
+        return LocalExecutor(progress=config.progress)
+    from lerobot_meat.experiments.executors.ray import RayExecutor, import_ray
+
+    try:
+        import_ray()
+    except ImportError as error:
+        raise ExecutorError(str(error)) from error
+    settings = {f.name: given.get(f.name, getattr(spec, f.name)) for f in fields(flags) if f.name != "type"}
+    return RayExecutor(address=settings.pop("ray_address"), progress=config.progress, **settings)
+
+
+def run(config: RunConfig) -> int:
+    plan = read_plan(config, check_fields=True)
+    store = RunStore(Path(config.output_dir or plan.output_dir))
+    if config.dry_run:
+        dry_run(plan, store, select_runs(plan.runs(), config.only))
+        return 0
+    try:
+        executor = make_executor(plan, config)  # a missing extra or a bad setting fails here
+        statuses = execute_plan(
+            plan, store.root, only=config.only, retry_failed=not config.skip_failed, executor=executor
+        )
+    except ExecutorError as error:
+        raise CommandError(str(error)) from error
+    done = sum(status.done for status in statuses.values())
+    skipped = sum(status.skipped for status in statuses.values())
+    print(f"{len(statuses)} runs: {done} done ({skipped} skipped as finished or failed before), "
+          f"{len(statuses) - done} failed")  # fmt: skip
+    failed = [status for status in statuses.values() if not status.done]
+    print_results(plan, store)
+    if failed:
+        # Last, on stderr: what a shell chain or a CI log shows of a run that did not finish.
+        reasons = "; ".join(f"{status.run} ({error_line(status.error) or 'no error recorded'})"
+                            for status in failed)  # fmt: skip
+        print(f"{RUN.prog}: {len(failed)} of {len(statuses)} runs failed: {reasons}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def print_results(plan: Plan, store: RunStore) -> None:
+    write_results(plan, store.root)
+    print(store.results_md.read_text())
+    print(f"written: {store.results_md}, {store.results_json}")
+
+
+def aggregate(config: StoreConfig) -> None:
+    plan = read_plan(config)
+    print_results(plan, RunStore(Path(config.output_dir or plan.output_dir)))
+
+
+def plan_rates(config: SeedsConfig) -> tuple[dict[str, list[float]], int, list[tuple[str, str]]]:
+    """Per-seed final-stage rates (fractions) of the plan's finished runs, the episodes per seed, and the
+    plan's comparisons among the models that have rates."""
+    from lerobot_meat.experiments.aggregate import aggregate_plan
+    from lerobot_meat.tasks import TASKS
+
+    plan = read_plan(config)
+    task = config.task or plan.tasks[0]
+    if task not in plan.tasks:
+        raise CommandError(f"--task {task} is not one of the plan's tasks {plan.tasks}")
+    results = aggregate_plan(plan, config.output_dir).tasks[task]
+    final = next(c for c, stage in TASKS[task].table_columns.items() if stage == TASKS[task].max_stage)
+    rates = {m: [r / 100 for r in row.table.columns[final].per_run] for m, row in results.table1.items()}
+    sizes = {n for row in results.table1.values() for n in row.table.n_episodes}
+    episodes = config.episodes or (sizes.pop() if len(sizes) == 1 else plan.eval.n_episodes)
+    return rates, episodes, [pair for pair in plan.comparison_pairs() if all(m in rates for m in pair)]
+
+
+def seeds(config: SeedsConfig) -> None:
     from lerobot_meat.experiments.power import seed_spread, seeds_needed
 
-    pairs: list[tuple[str, str]]
-    if args.rates:
-        rates = {}
-        for item in args.rates:
-            name, _, values = item.partition("=")
-            try:
-                rates[name] = [float(v) for v in values.split(",") if v]
-            except ValueError:
-                print(f"{PROG}: --rates must be MODEL=R1,R2,... (fractions), got {item!r}", file=sys.stderr)
-                return 2
-        episodes = args.episodes
-        if episodes is None:
-            print(f"{PROG}: --rates needs --episodes (evaluation episodes per seed)", file=sys.stderr)
-            return 2
+    if config.rates:
+        rates, episodes = config.rates, config.episodes
         names = list(rates)
         pairs = [(name, names[0]) for name in names[1:]]
     else:
-        from lerobot_meat.experiments.aggregate import aggregate_plan
-        from lerobot_meat.tasks import TASKS
-
-        task = args.task or plan.tasks[0]
-        if task not in plan.tasks:
-            print(f"{PROG}: --task {task} is not one of the plan's tasks {plan.tasks}", file=sys.stderr)
-            return 2
-        results = aggregate_plan(plan, args.output_dir).tasks[task]
-        final = next(c for c, stage in TASKS[task].table_columns.items() if stage == TASKS[task].max_stage)
-        rates = {m: [r / 100 for r in row.table.columns[final].per_run] for m, row in results.table1.items()}
-        sizes = {n for row in results.table1.values() for n in row.table.n_episodes}
-        episodes = args.episodes or (sizes.pop() if len(sizes) == 1 else plan.eval.n_episodes)
-        pairs = [pair for pair in plan.comparison_pairs() if all(m in rates for m in pair)]
-    if args.compare:
-        pairs = [tuple(item.split(":", 1)) for item in args.compare]
+        rates, episodes, pairs = plan_rates(config)
+    if config.compare:
+        pairs = [tuple(pair) for pair in config.compare]
         unknown = sorted({m for pair in pairs for m in pair} - set(rates))
-        if unknown or any(len(pair) != 2 for pair in pairs):
-            print(f"{PROG}: --compare pairs must be MODEL:REFERENCE of {sorted(rates)}", file=sys.stderr)
-            return 2
+        if unknown:
+            raise CommandError(f"--compare names {unknown}, which have no rates: pairs of {sorted(rates)}")
     try:
         spreads = {name: seed_spread(name, values, episodes) for name, values in rates.items()}
     except ValueError as error:
-        print(f"{PROG}: {error}", file=sys.stderr)
-        return 2
+        raise CommandError(str(error)) from error
     print(
         f"| model | seeds | mean | between-seed std (pp) | episode std per seed (pp, {episodes} episodes) |"
     )
@@ -150,101 +230,61 @@ def print_seeds_needed(args: argparse.Namespace, plan: Plan | None) -> int:
     for s in spreads.values():
         print(f"| {s.model} | {s.n_seeds} | {100 * s.mean:.1f}% | {100 * s.between_seed_var**0.5:.1f} | "
               f"{100 * (s.episode_var / episodes) ** 0.5:.1f} |")  # fmt: skip
-    differences = " | ".join(f"{d:g} pp" for d in args.difference)
-    print(f"\n| model | reference | {differences} |\n|---|---|" + "---|" * len(args.difference))
+    differences = " | ".join(f"{d:g} pp" for d in config.difference)
+    print(f"\n| model | reference | {differences} |\n|---|---|" + "---|" * len(config.difference))
     for model, reference in pairs:
         cells = []
-        for d in args.difference:
+        for d in config.difference:
             half = seeds_needed(spreads[model], spreads[reference], d / 100, episodes, power=0.5)
             powered = seeds_needed(spreads[model], spreads[reference], d / 100, episodes, power=0.8)
             cells.append(f"{half} / {powered}")
         print(f"| {model} | {reference} | " + " | ".join(cells) + " |")
     print(f"\nSeeds per model at {episodes} episodes each: 95% interval half-width <= d / 80% power to "
           "resolve a true difference d at 95% (normal approximation).")  # fmt: skip
-    return 0
 
 
-def make_executor(plan: Plan, args: argparse.Namespace) -> Executor:
-    """The executor the flags ask for, the plan's `executor:` section filling in what they leave out."""
-    spec = plan.executor
-    kind = args.executor or spec.type
-    ray_flags = {"--ray-address": args.ray_address, "--gpus-per-run": args.gpus_per_run,
-                 "--cpus-per-run": args.cpus_per_run, "--max-parallel": args.max_parallel}  # fmt: skip
-    if kind != "ray":
-        given = [flag for flag, value in ray_flags.items() if value is not None]
-        if given:
-            raise ExecutorError(f"{', '.join(given)} need --executor ray (or executor.type: ray in the plan)")
-        return LocalExecutor(progress=not args.no_progress)
-    from lerobot_meat.experiments.executors.ray import RayExecutor, import_ray
+RUN = Command(
+    prog=subcommand(PROG, "run"),
+    config_class=RunConfig,
+    run=run,
+    description="Execute the plan's runs (finished ones are skipped), then aggregate.",
+    exit_status=EXIT_CODES,
+    interrupted="interrupted; no unfinished run is marked done, the same command finishes the plan",
+)
+COMMAND = Subcommands(
+    prog=PROG,
+    description="A resumable experiment harness for MEAT against ACT (paper Tables 1 and 3).",
+    commands={
+        "run": RUN,
+        "aggregate": Command(
+            prog=subcommand(PROG, "aggregate"),
+            config_class=StoreConfig,
+            run=aggregate,
+            description="Tables (results.md, results.json) from the runs that exist.",
+            exit_status=DONE_OR_BAD,
+        ),
+        "validate": Command(
+            prog=subcommand(PROG, "validate"),
+            config_class=PlanConfig,
+            run=validate,
+            description="Check a plan and print its runs and its models' flags.",
+            exit_status=DONE_OR_BAD,
+        ),
+        "seeds": Command(
+            prog=subcommand(PROG, "seeds"),
+            config_class=SeedsConfig,
+            run=seeds,
+            description="Seeds per model needed to resolve a final-stage difference, from measured spread.",
+            exit_status=DONE_OR_BAD,
+        ),
+    },
+    exit_status=EXIT_CODES,
+)
 
-    try:
-        import_ray()
-    except ImportError as error:
-        raise ExecutorError(str(error)) from error
 
-    def pick(flag: str, planned):
-        return planned if ray_flags[flag] is None else ray_flags[flag]
-
-    return RayExecutor(
-        address=pick("--ray-address", spec.ray_address),
-        gpus_per_run=pick("--gpus-per-run", spec.gpus_per_run),
-        cpus_per_run=pick("--cpus-per-run", spec.cpus_per_run),
-        max_parallel=pick("--max-parallel", spec.max_parallel),
-        progress=not args.no_progress,
-    )
+def main(argv: list[str] | None = None) -> int:
+    return COMMAND.main(argv)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    if args.command == "seeds" and args.plan is None:
-        if not args.rates:
-            print(f"{PROG}: seeds needs a PLAN or --rates", file=sys.stderr)
-            return 2
-        return print_seeds_needed(args, None)
-    try:
-        plan = load_plan(args.plan)
-        if args.command in ("validate", "run"):
-            check_policy_fields(plan)
-            check_flag_fields(plan)
-    except (PlanError, OSError) as error:
-        print(f"{PROG}: invalid plan {args.plan}: {error}", file=sys.stderr)
-        return 2
-    if args.command == "validate":
-        print_plan(plan)
-        return 0
-    if args.command == "seeds":
-        return print_seeds_needed(args, plan)
-    store = RunStore(Path(args.output_dir or plan.output_dir))
-    if args.command == "run":
-        if args.dry_run:
-            dry_run(plan, store, select_runs(plan.runs(), args.only))
-            return 0
-        try:
-            executor = make_executor(plan, args)  # a missing extra or a bad setting fails here
-            statuses = execute_plan(
-                plan, store.root, only=args.only, retry_failed=not args.skip_failed, executor=executor
-            )
-        except ExecutorError as error:
-            print(f"{PROG}: {error}", file=sys.stderr)
-            return 2
-        except KeyboardInterrupt:
-            print(f"{PROG}: interrupted; no unfinished run is marked done, the same command finishes the "
-                  f"plan", file=sys.stderr)  # fmt: skip
-            return 130
-        done = sum(status.done for status in statuses.values())
-        skipped = sum(status.skipped for status in statuses.values())
-        print(f"{len(statuses)} runs: {done} done ({skipped} skipped as finished or failed before), "
-              f"{len(statuses) - done} failed")  # fmt: skip
-        failed = [status for status in statuses.values() if not status.done]
-    else:
-        failed = []
-    write_results(plan, store.root)
-    print(store.results_md.read_text())
-    print(f"written: {store.results_md}, {store.results_json}")
-    if failed:
-        # Last, on stderr: what a shell chain or a CI log shows of a run that did not finish.
-        reasons = "; ".join(f"{status.run} ({error_line(status.error) or 'no error recorded'})"
-                            for status in failed)  # fmt: skip
-        print(f"{PROG}: {len(failed)} of {len(statuses)} runs failed: {reasons}", file=sys.stderr)
-        return 1
-    return 0
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,8 +1,8 @@
 """A plan's policy types and `--policy.*` flag names checked against the installed LeRobot's policy configs.
 
 Kept out of `plan`, which reads a plan without importing LeRobot's policies: this imports their config
-classes (no weights, no model), so `validate`, `run` and `--dry-run` refuse a misspelt type or flag before
-anything is recorded, instead of the train stage failing hours later.
+classes (no weights, no model), so `validate`, `run` and `--dry_run=true` refuse a misspelt type or flag
+before anything is recorded, instead of the train stage failing hours later.
 """
 
 from __future__ import annotations

@@ -23,7 +23,7 @@ import pytest
 import ray  # the `ray` extra, which `make test` installs
 
 from lerobot_meat.experiments import LocalExecutor, execute_plan, parse_plan, write_results
-from lerobot_meat.experiments.cli import build_parser, main, make_executor
+from lerobot_meat.experiments.cli import RUN, main, make_executor
 from lerobot_meat.experiments.executors import ExecutorError, Job
 from lerobot_meat.experiments.executors.ray import (
     LockTimeoutError,
@@ -101,7 +101,7 @@ def test_missing_ray_gives_the_install_hint(tmp_path, fake_plan, monkeypatch, ca
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError, as when not installed
     out = tmp_path / "out"
     out.mkdir()
-    assert main(["run", str(fake_plan), "--executor", "ray", "--output-dir", str(out)]) == 2
+    assert main(["run", f"--plan={fake_plan}", "--executor.type=ray", f"--output_dir={out}"]) == 2
     assert 'pip install "lerobot_policy_meat[ray]"' in capsys.readouterr().err
     assert list(out.iterdir()) == []
 
@@ -113,32 +113,39 @@ def test_a_bad_ray_address_fails_fast_with_a_clear_message(tmp_path, fake_plan, 
     out = tmp_path / "out"
     out.mkdir()
     start = time.monotonic()
-    argv = ["run", str(fake_plan), "--executor", "ray", "--output-dir", str(out)]
-    assert main([*argv, "--ray-address", f"127.0.0.1:{port}"]) == 2
+    argv = ["run", f"--plan={fake_plan}", "--executor.type=ray", f"--output_dir={out}"]
+    assert main([*argv, f"--executor.ray_address=127.0.0.1:{port}"]) == 2
     assert time.monotonic() - start < 15
-    assert f"no Ray cluster answers at --ray-address '127.0.0.1:{port}'" in capsys.readouterr().err
-    assert main([*argv, "--ray-address", "head-node"]) == 2
+    assert f"no Ray cluster answers at --executor.ray_address '127.0.0.1:{port}'" in capsys.readouterr().err
+    assert main([*argv, "--executor.ray_address=head-node"]) == 2
     assert "is not an address: give HOST:PORT" in capsys.readouterr().err
     assert list(out.iterdir()) == []
 
 
 def test_the_output_dir_must_be_absolute_and_exist(tmp_path, fake_plan, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    argv = ["run", str(fake_plan), "--executor", "ray", "--output-dir"]
-    assert main([*argv, "relative/out"]) == 2
-    assert "is relative; the Ray executor needs an absolute path on storage" in capsys.readouterr().err
-    assert main([*argv, str(tmp_path / "missing")]) == 2
+    argv = ["run", f"--plan={fake_plan}", "--executor.type=ray"]
+    assert main([*argv, "--output_dir=relative/out"]) == 2
+    assert "'relative/out' is relative; the Ray executor needs an absolute path on storage" in (
+        capsys.readouterr().err
+    )
+    assert main([*argv, f"--output_dir={tmp_path / 'missing'}"]) == 2
     assert "does not exist; create it on the shared storage first" in capsys.readouterr().err
     assert not (tmp_path / "relative").exists() and not (tmp_path / "missing").exists()
 
 
 def test_ray_flags_need_the_ray_executor_and_bad_values_are_refused(tmp_path, fake_plan, capsys):
-    argv = ["run", str(fake_plan), "--output-dir", str(tmp_path)]
-    assert main([*argv, "--gpus-per-run", "1"]) == 2
-    assert "--gpus-per-run need --executor ray" in capsys.readouterr().err
-    assert main([*argv, "--executor", "ray", "--max-parallel", "0"]) == 2
-    assert "--max-parallel must be >= 1, got 0" in capsys.readouterr().err
-    with pytest.raises(ExecutorError, match="--cpus-per-run must be > 0"):
+    argv = ["run", f"--plan={fake_plan}", f"--output_dir={tmp_path}"]
+    assert main([*argv, "--executor.gpus_per_run=1", "--executor.max_parallel=2"]) == 2
+    assert capsys.readouterr().err == (
+        "lerobot-meat-experiment run: error: --executor.gpus_per_run, --executor.max_parallel need "
+        "--executor.type=ray (or executor.type: ray in the plan)\n"
+    )
+    assert main([*argv, "--executor.type=ray", "--executor.max_parallel=0"]) == 2
+    assert "--executor.max_parallel must be >= 1, got 0" in capsys.readouterr().err
+    assert main([*argv, "--executor.type=slurm"]) == 2
+    assert "--executor.type must be one of ['local', 'ray'], got 'slurm'" in capsys.readouterr().err
+    with pytest.raises(ExecutorError, match="cpus_per_run must be > 0"):
         RayExecutor(cpus_per_run=0)
 
 
@@ -146,15 +153,15 @@ def test_the_plans_executor_section_is_used_and_the_flags_override_it(plan_dict)
     plan_dict["executor"] = {"type": "ray", "cpus_per_run": 2, "max_parallel": 3}
     plan_dict["train"]["device"] = "cuda"
     plan = parse_plan(plan_dict)
-    executor = make_executor(plan, build_parser().parse_args(["run", "plan.yaml"]))
+    executor = make_executor(plan, RUN.parse(["--plan=plan.yaml"]))
     assert isinstance(executor, RayExecutor)
     assert (executor.cpus_per_run, executor.max_parallel, executor.address) == (2, 3, None)
     job = Job(plan, plan.runs()[0], RunStore(Path("/shared")))
     assert executor._gpus(job) == 1.0  # a CUDA plan reserves a GPU per run unless told otherwise
-    argv = ["run", "plan.yaml", "--max-parallel", "1", "--gpus-per-run", "0.5"]
-    executor = make_executor(plan, build_parser().parse_args(argv))
+    argv = ["--plan=plan.yaml", "--executor.max_parallel=1", "--executor.gpus_per_run=0.5"]
+    executor = make_executor(plan, RUN.parse(argv))
     assert (executor.cpus_per_run, executor.max_parallel, executor._gpus(job)) == (2, 1, 0.5)
-    local = make_executor(plan, build_parser().parse_args(["run", "plan.yaml", "--executor", "local"]))
+    local = make_executor(plan, RUN.parse(["--plan=plan.yaml", "--executor.type=local"]))
     assert isinstance(local, LocalExecutor)
 
 
@@ -400,7 +407,8 @@ def test_the_tiny_plan_runs_in_parallel_through_the_real_clis(cluster, tmp_path,
     path, out = tmp_path / "plan.json", tmp_path / "out"
     path.write_text(json.dumps(plan_dict))
     out.mkdir()
-    assert main(["run", str(path), "--executor", "ray", "--output-dir", str(out), "--no-progress"]) == 0
+    argv = ["run", f"--plan={path}", "--executor.type=ray", f"--output_dir={out}", "--progress=false"]
+    assert main(argv) == 0
     printed = capsys.readouterr().out
     assert "4 runs: 4 done (0 skipped" in printed and printed.count(": done in ") == 4
 

@@ -1,6 +1,6 @@
 """The Ray executor: a plan's jobs as Ray tasks on a cluster, each with the CPUs and GPUs it asks for.
 
-The driver (the `lerobot-meat-experiment run --executor ray` process) connects to a cluster, or starts a
+The driver (the `lerobot-meat-experiment run --executor.type=ray` process) connects to a cluster, or starts a
 local one, and then:
 
 1. submits one recording task per plan task (`record_dataset`: skipped when the dataset is complete),
@@ -85,16 +85,16 @@ def check_address(address: str | None, timeout_s: float = ADDRESS_CHECK_TIMEOUT_
     host, sep, port = host_port.rpartition(":")
     if not sep or not host or not port.isdigit():
         raise ExecutorError(
-            f"--ray-address {address!r} is not an address: give HOST:PORT of the head node (ray start "
-            f"--head prints it), ray://HOST:PORT for Ray Client, 'auto' or 'local'"
+            f"--executor.ray_address {address!r} is not an address: give HOST:PORT of the head node "
+            f"(ray start --head prints it), ray://HOST:PORT for Ray Client, 'auto' or 'local'"
         )
     try:
         with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
             pass
     except OSError as error:
         raise ExecutorError(
-            f"no Ray cluster answers at --ray-address {address!r} ({error}); start one with "
-            f"`ray start --head` on the head node, or leave --ray-address out to start a local one"
+            f"no Ray cluster answers at --executor.ray_address {address!r} ({error}); start one with "
+            f"`ray start --head` on the head node, or leave --executor.ray_address out to start a local one"
         ) from error
 
 
@@ -102,12 +102,12 @@ def check_output_dir(root: Path) -> None:
     """The output directory must be an existing absolute path: every worker writes there itself."""
     if not root.is_absolute():
         raise ExecutorError(
-            f"--output-dir {str(root)!r} is relative; the Ray executor needs an absolute path on storage "
+            f"--output_dir {str(root)!r} is relative; the Ray executor needs an absolute path on storage "
             f"that every node of the cluster mounts at the same place (e.g. /mnt/shared/experiments/<plan>)"
         )
     if not root.is_dir():
         raise ExecutorError(
-            f"--output-dir {str(root)!r} does not exist; create it on the shared storage first (mkdir -p), "
+            f"--output_dir {str(root)!r} does not exist; create it on the shared storage first (mkdir -p), "
             f"so that a typo in a mount point is not taken for a new, node-local directory"
         )
 
@@ -303,11 +303,11 @@ class RayExecutor(Executor):
         lock_wait_s: float = LOCK_WAIT_S,
     ):
         if gpus_per_run is not None and gpus_per_run < 0:
-            raise ExecutorError(f"--gpus-per-run must be >= 0, got {gpus_per_run}")
+            raise ExecutorError(f"gpus_per_run must be >= 0, got {gpus_per_run}")
         if cpus_per_run <= 0:
-            raise ExecutorError(f"--cpus-per-run must be > 0, got {cpus_per_run}")
+            raise ExecutorError(f"cpus_per_run must be > 0, got {cpus_per_run}")
         if max_parallel is not None and max_parallel < 1:
-            raise ExecutorError(f"--max-parallel must be >= 1, got {max_parallel}")
+            raise ExecutorError(f"max_parallel must be >= 1, got {max_parallel}")
         self.ray = import_ray()  # a missing extra fails here, before anything is written
         check_address(address)
         self.address = address
