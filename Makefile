@@ -14,7 +14,7 @@ PYTEST := HF_HUB_OFFLINE=1 $(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dis
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[aloha,async,bench,dev,kitchen,robomimic,lite6,peft,ray]"
+	$(BIN)/python -m pip install --quiet -e ".[aloha,async,bench,dev,kitchen,metaworld,robomimic,lite6,peft,ray]"
 	touch $@
 
 lint: $(VENV)/.installed

@@ -77,10 +77,10 @@ SIM_DEPS=(
 # The plugin's own runtime dependencies and the dev tools the suite uses (pip resolves the plugin's declared
 # dependencies again when it installs the checkout below; these make the cached venv hold them already).
 PLUGIN_DEPS=(matplotlib scikit-learn tqdm psutil pyyaml scipy pytest pytest-xdist ruff build twine)
-# The optional extras the suite tests (kitchen, robomimic, lite6, ray; their pins as in pyproject.toml), with
-# MuJoCo held at the simulation stack's version: robosuite's range would otherwise move it.
-EXTRA_DEPS=(gymnasium-robotics==1.4.2 'minari[hdf5]==0.5.4' robosuite==1.5.1 'opencv-python<5'
-    xarm-python-sdk==1.18.4 'ray[default]>=2.40' mujoco==3.8.1)
+# The optional extras the suite tests (kitchen, metaworld, robomimic, lite6, ray; their pins as in
+# pyproject.toml), with MuJoCo held at the simulation stack's version: robosuite's range would otherwise move it.
+EXTRA_DEPS=(gymnasium-robotics==1.4.2 'minari[hdf5]==0.5.4' metaworld==3.0.0 robosuite==1.5.1
+    'opencv-python<5' xarm-python-sdk==1.18.4 'ray[default]>=2.40' mujoco==3.8.1)
 SPEC_HASH=$(printf '%s\n' 1 "${APT_PACKAGES[@]}" "$LEROBOT_SPEC" "${SIM_NO_DEPS[@]}" "${SIM_DEPS[@]}" \
     "${PLUGIN_DEPS[@]}" "${EXTRA_DEPS[@]}" | sha256sum | cut -c1-16)
 

@@ -5,6 +5,7 @@ EXTRAS = {
     "aloha": "the ALOHA simulation (the aloha_fast env, scripted demonstrations)",
     "async": "serving a policy to a robot from another process (LeRobot's async inference)",
     "kitchen": "the Franka Kitchen simulation and Minari datasets (the franka_kitchen env, its converter)",
+    "metaworld": "MetaWorld's tasks (the mw_state env, scripted MetaWorld demonstrations)",
     "robomimic": "the RoboMimic tasks on robosuite (the robomimic env, re-rendering robomimic datasets)",
     "lite6": "the real UFactory Lite 6 arm (xarm-python-sdk)",
     "peft": "LoRA and the other adapters of lerobot-train --peft.*",

@@ -154,6 +154,67 @@ def _robomimic_task(
     )
 
 
+# MetaWorld's MT10 tasks (metaworld 3.0's v3 envs), in MT10's order; LeRobot's `--env.task` spelling is
+# "metaworld-<name>". The order is the task code's (`metaworld_task_code`): adding a task appends it.
+METAWORLD_TASKS = (
+    "reach-v3", "push-v3", "pick-place-v3", "door-open-v3", "drawer-open-v3", "drawer-close-v3",
+    "button-press-topdown-v3", "peg-insert-side-v3", "window-open-v3", "window-close-v3",
+)  # fmt: skip
+METAWORLD_INSTRUCTIONS = {
+    "reach-v3": "Reach a goal position.",
+    "push-v3": "Push the puck to a goal.",
+    "pick-place-v3": "Pick and place a puck to a goal.",
+    "door-open-v3": "Open a door with a revolving joint.",
+    "drawer-open-v3": "Open a drawer.",
+    "drawer-close-v3": "Close a drawer.",
+    "button-press-topdown-v3": "Press a button from the top.",
+    "peg-insert-side-v3": "Insert a peg sideways.",
+    "window-open-v3": "Push and open a window.",
+    "window-close-v3": "Push and close a window.",
+}
+# MetaWorld's observation (39,): hand position (3), gripper opening (1), two objects' position and quaternion
+# (7 each), the same 18 of the previous step, the goal position (3). `observation.state` is the first 4, as
+# LeRobot's metaworld env observes `agent_pos`; `observation.environment_state` the other 35.
+METAWORLD_STATE_SIZE = 4
+METAWORLD_OBSERVATION_SIZE = 39
+
+
+def metaworld_task_name(env_name: str) -> str:
+    """The registry's name of a MetaWorld env ("pick-place-v3" -> "metaworld_pick_place")."""
+    return "metaworld_" + env_name.removesuffix("-v3").replace("-", "_")
+
+
+def metaworld_task_code(gym_id: str) -> tuple[float, ...]:
+    """The one-hot code of a MetaWorld task among `METAWORLD_TASKS` ("metaworld-push-v3" -> (0, 1, 0, ...)),
+    which `--env.task_code=true` appends to `observation.environment_state` so a policy can tell the tasks
+    apart where their observations overlap."""
+    env_name = gym_id.removeprefix("metaworld-")
+    if env_name not in METAWORLD_TASKS:
+        raise ValueError(f"a MetaWorld task must be one of {list(METAWORLD_TASKS)}, got {gym_id!r}")
+    return tuple(float(name == env_name) for name in METAWORLD_TASKS)
+
+
+def _metaworld_task(env_name: str) -> TaskSpec:
+    """A MetaWorld task: a Sawyer arm, 4-d end-effector deltas and gripper action, a sparse success."""
+    return TaskSpec(
+        name=metaworld_task_name(env_name),
+        env_type="mw_state",
+        gym_id=f"metaworld-{env_name}",
+        fps=80,  # LeRobot's metaworld env config's (MetaWorld's frame_skip 5 of a 0.0025 s step)
+        episode_length=400,  # LeRobot 0.4's metaworld config's (MetaWorld's own limit is 500)
+        demo_length=400,
+        state_size=METAWORLD_STATE_SIZE,
+        action_size=4,
+        env_state_size=METAWORLD_OBSERVATION_SIZE - METAWORLD_STATE_SIZE,
+        cameras=("corner2",),
+        stage_names=("running", "success"),
+        table_columns={"Success": 1},
+        phase_names=("episode",),  # MetaWorld's expert policies are not split into phases
+        instruction=METAWORLD_INSTRUCTIONS[env_name],
+        state_names=("eef.x", "eef.y", "eef.z", "gripper.opening"),
+    )
+
+
 TASKS: dict[str, TaskSpec] = {
     spec.name: spec
     for spec in (
@@ -243,6 +304,7 @@ TASKS: dict[str, TaskSpec] = {
             ("grasp", "insert"),
             "Pick up the square nut and fit it onto the square peg.",
         ),
+        *(_metaworld_task(env_name) for env_name in METAWORLD_TASKS),
         # The paper's real UFactory Lite 6 tasks (section 5, Tables 4-5): no simulator (`env_type` is the
         # robot); the operator marks the stage each trial reached (`lerobot_meat.evaluation.trials`).
         *(

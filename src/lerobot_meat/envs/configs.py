@@ -14,6 +14,7 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 from lerobot_meat.observation import ObservationSpec
 from lerobot_meat.tasks import (
     KITCHEN_COMPLETE_TASKS,
+    METAWORLD_TASKS,
     TASKS,
     get_task,
     kitchen_instruction,
@@ -29,6 +30,7 @@ GYM_ENTRY_POINT = "lerobot_meat.envs.frames:make_lab_env"
 ENTRY_POINTS = {
     "aloha_fast": "lerobot_meat.envs.aloha_fast:AlohaFastEnv",
     "franka_kitchen": "lerobot_meat.envs.franka_kitchen:FrankaKitchenEnv",
+    "mw_state": "lerobot_meat.envs.metaworld_state:MetaworldStateEnv",
     "robomimic": "lerobot_meat.envs.robomimic:RobomimicEnv",
 }
 
@@ -52,7 +54,7 @@ def register_gym_envs() -> None:
             )
 
 
-def _task_features(config, spec) -> None:
+def _task_features(config, spec, env_state_size: int | None = None) -> None:
     """Fill `config.fps` / `episode_length` from the task (checking them) and its features / features_map."""
     if config.fps is None:
         config.fps = spec.fps
@@ -74,7 +76,7 @@ def _task_features(config, spec) -> None:
         config.features_map[f"pixels/{camera}"] = f"{OBS_IMAGES}.{camera}"
     if config.environment_state:
         config.features["environment_state"] = PolicyFeature(
-            type=FeatureType.ENV, shape=(spec.env_state_size,)
+            type=FeatureType.ENV, shape=(env_state_size or spec.env_state_size,)
         )
         config.features_map["environment_state"] = OBS_ENV_STATE
 
@@ -83,12 +85,12 @@ class LabEnvConfig:
     """What the lab's env configs share, mixed in before LeRobot's `EnvConfig`: their observation fields as
     the lab's one observation spec, the task's features, and the lazily registered gym id."""
 
-    def _set_task_features(self, spec) -> None:
+    def _set_task_features(self, spec, env_state_size: int | None = None) -> None:
         """Check the observation against the task, then fill fps, episode length and the features."""
         self.observation.validate(
             spec, "env.", {"image_height": "observation_height", "image_width": "observation_width"}
         )
-        _task_features(self, spec)
+        _task_features(self, spec, env_state_size)
 
     @property
     def observation(self) -> ObservationSpec:
@@ -292,6 +294,66 @@ class RobomimicEnvConfig(LabEnvConfig, EnvConfig):
             "observation_width": self.observation_width,
             "environment_state": self.environment_state,
             "visualization_camera": self.visualization_camera,
+            "visualization_height": self.visualization_height,
+            "visualization_width": self.visualization_width,
+            "render_mode": self.render_mode,
+            "max_episode_steps": self.episode_length,
+        }
+
+
+@EnvConfig.register_subclass("mw_state")
+@dataclass
+class MetaworldStateEnvConfig(LabEnvConfig, EnvConfig):
+    """LeRobot env config of `MetaworldStateEnv`: a MetaWorld task observed through its state, unrendered.
+
+    LeRobot's own `metaworld` env observes a 480x480 image and the 4-d `agent_pos` only, so the objects and
+    the goal are seen only in the image, which is slow to render on a CPU (docs/metaworld.md). This env steps
+    the same MetaWorld task, built and seeded as LeRobot's is, and observes its state instead.
+
+    Args:
+        task: A registered MetaWorld task in LeRobot's spelling ("metaworld-push-v3"), one of MT10's.
+        environment_state: Observe the objects, the previous step and the goal (35 values) as
+            `observation.environment_state` (else the policy sees the arm only).
+        task_code: Append the one-hot code of the task among MT10's (`lerobot_meat.tasks.metaworld_task_code`)
+            to `observation.environment_state`, for a policy trained on several tasks.
+        cameras: Cameras to render besides: empty (the default) or ["corner2"], LeRobot's camera.
+        observation_height / observation_width: Rendered image size.
+        visualization_height / visualization_width: Size of the eval video frames (corner2).
+    """
+
+    task: str | None = f"metaworld-{METAWORLD_TASKS[1]}"
+    fps: int | None = None  # the task's
+    episode_length: int | None = None  # the task's
+    environment_state: bool = True
+    task_code: bool = False
+    cameras: list[str] = field(default_factory=list)
+    observation_height: int = 480
+    observation_width: int = 480
+    visualization_height: int = 480
+    visualization_width: int = 480
+    render_mode: str = "rgb_array"
+    features: dict[str, PolicyFeature] = field(default_factory=dict)
+    features_map: dict[str, str] = field(default_factory=dict)
+
+    def __post_init__(self):
+        metaworld_ids = [spec.gym_id for spec in TASKS.values() if spec.env_type == "mw_state"]
+        if self.task not in metaworld_ids:
+            raise ValueError(f"`env.task` must be one of {metaworld_ids}, got {self.task!r}")
+        if self.task_code and not self.environment_state:
+            raise ValueError(
+                "`env.task_code` is part of the environment state: it needs `env.environment_state`"
+            )
+        spec = task_for_gym_id(self.task)
+        self._set_task_features(spec, spec.env_state_size + (len(METAWORLD_TASKS) if self.task_code else 0))
+
+    @property
+    def gym_kwargs(self) -> dict:
+        return {
+            "cameras": tuple(self.cameras),
+            "observation_height": self.observation_height,
+            "observation_width": self.observation_width,
+            "environment_state": self.environment_state,
+            "task_code": self.task_code,
             "visualization_height": self.visualization_height,
             "visualization_width": self.visualization_width,
             "render_mode": self.render_mode,
