@@ -29,3 +29,19 @@ def test_no_episodes_is_refused_in_one_line_with_exit_status_2(tmp_path):
     result = subprocess.run(command, capture_output=True, text=True, env=ENV, timeout=120)
     assert result.returncode == 2 and "--episodes must be at least 1, got 0" in result.stderr
     assert not (tmp_path / "trials.jsonl").exists()
+
+
+def test_ctrl_c_is_one_line_with_exit_status_130_and_flags_take_underscored_names(monkeypatch, capsys):
+    from lerobot_meat.chopsticks import rollout
+
+    def interrupted(episodes, log, model):
+        assert (episodes, log, model) == (3, None, "scripted")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rollout, "roll_out", interrupted)
+    assert rollout.main(["--episodes=3"]) == 130
+    assert capsys.readouterr().err == (
+        "lerobot-meat-chopsticks: interrupted; the trials logged so far stay in --log\n"
+    )
+    assert rollout.main(["--num_episodes=3"]) == 2  # not a field: one line, no traceback
+    assert capsys.readouterr().err.startswith("lerobot-meat-chopsticks: error: ")

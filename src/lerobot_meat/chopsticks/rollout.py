@@ -7,7 +7,6 @@ real-trial log format (`evaluation.trials`), so Table 4 and Fig. 12's efforts pr
     lerobot-meat-chopsticks --episodes=50 --log=outputs/chopsticks/trials.jsonl
 """
 
-import argparse
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +23,7 @@ from lerobot_meat.chopsticks.scene import (
 )
 from lerobot_meat.chopsticks.script import chopsticks_waypoints, trajectory
 from lerobot_meat.chopsticks.stages import ChopsticksProgress, CupGeometry
+from lerobot_meat.command_line import Command
 from lerobot_meat.evaluation.trials import Trial, append_trial, efforts_markdown, table_markdown
 from lerobot_meat.robots.lite6.kinematics import ToolKinematics
 from lerobot_meat.robots.lite6.mjcf import TABLE_HEIGHT
@@ -63,33 +63,21 @@ def run_scripted(
     return RolloutResult(seed=seed, stage=tracker.stage, efforts=tracker.final_efforts())
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The command's flags; the docs' commands are parsed with it."""
-    parser = argparse.ArgumentParser(
-        prog="lerobot-meat-chopsticks",
-        description=__doc__.split("\n")[0],
-        epilog="exit status: 0 when every episode ran and the tables printed, 2 for a bad flag (one line), "
-        "130 on Ctrl-C (the trials logged so far stay in --log).",
-    )
-    parser.add_argument("--episodes", type=int, default=50, help="episodes, on layouts 0..episodes-1")
-    parser.add_argument("--log", type=Path, default=None, help="append the trials to this JSONL log")
-    parser.add_argument("--model", default="scripted", help="the model name in the table")
-    return parser
+@dataclass
+class ChopsticksConfig:
+    episodes: int = 50  # episodes, on layouts 0..episodes-1
+    log: Path | None = None  # append the trials to this JSONL log
+    model: str = "scripted"  # the model name in the table
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise ValueError(f"--episodes must be at least 1, got {self.episodes}")
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if args.episodes < 1:
-        parser.error(f"--episodes must be at least 1, got {args.episodes}")
-    try:
-        trials = roll_out(args.episodes, args.log, args.model)
-    except KeyboardInterrupt:
-        print("lerobot-meat-chopsticks: interrupted", file=sys.stderr)
-        return 130
+def score_demonstrator(config: ChopsticksConfig) -> None:
+    trials = roll_out(config.episodes, config.log, config.model)
     print(table_markdown(trials, "table4"))
     print(efforts_markdown(trials, TASK))
-    return 0
 
 
 def roll_out(episodes: int, log: Path | None, model: str) -> list[Trial]:
@@ -103,6 +91,21 @@ def roll_out(episodes: int, log: Path | None, model: str) -> list[Trial]:
         if log is not None:
             append_trial(log, trial)
     return trials
+
+
+COMMAND = Command(
+    prog="lerobot-meat-chopsticks",
+    config_class=ChopsticksConfig,
+    run=score_demonstrator,
+    description=__doc__.split("\n")[0],
+    exit_status="exit status: 0 when every episode ran and the tables printed, 2 for a bad flag (one line), "
+    "130 on Ctrl-C (the trials logged so far stay in --log).",
+    interrupted="interrupted; the trials logged so far stay in --log",
+)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return COMMAND.main(argv)
 
 
 if __name__ == "__main__":
