@@ -1,9 +1,10 @@
 """`mw_state`: a MetaWorld task with LeRobot's observation keys, observed through its state.
 
-The task is built, seeded and stepped as LeRobot's own `metaworld` env does it (`MT1(task, seed=42)`, its
-first train task, the goal and object positions drawn anew at every seeded reset, an episode that ends on
-success),
-so a scripted or learnt policy meets the same episodes in both. What differs is the observation:
+The task is built as LeRobot's own `metaworld` env builds it (`MT1(task, seed=42)`, its first train task, the
+goal and object positions drawn anew at every reset, an episode that ends on success). Unlike it, a seeded
+reset draws that layout from its seed: MetaWorld's `reset` ignores its seed, and LeRobot's env leaves the
+layouts to NumPy's global generator, so there an episode's seed does not fix its layout. Here it does, so
+held-out seeds are held-out layouts. What differs besides is the observation:
 
 - `agent_pos` (4,): the hand position and the gripper opening (LeRobot's `agent_pos`);
 - `environment_state` (35,): the two objects' position and quaternion, the previous step's 18 values and the
@@ -44,7 +45,8 @@ BENCHMARK_SEED = 42  # LeRobot's `MT1(task, seed=42)`: which train task (object 
 
 
 def make_metaworld_env(env_name: str, render_mode: str | None, width: int = 480, height: int = 480):
-    """MetaWorld's env of `env_name` ("push-v3") set up as LeRobot's metaworld env sets it up."""
+    """MetaWorld's env of `env_name` ("push-v3") set up as LeRobot's metaworld env sets it up, its layouts
+    drawn from its own generator (`env.seed(seed)` fixes the next ones)."""
     if env_name not in METAWORLD_TASKS:
         raise ValueError(f"MetaWorld task must be one of {list(METAWORLD_TASKS)}, got {env_name!r}")
     benchmark = metaworld.MT1(env_name, seed=BENCHMARK_SEED)
@@ -56,6 +58,7 @@ def make_metaworld_env(env_name: str, render_mode: str | None, width: int = 480,
         env.model.cam_pos[2] = CORNER2_POSITION
     env.reset()
     env._freeze_rand_vec = False  # noqa: SLF001 - as LeRobot's env: a new goal and object layout per reset
+    env.seeded_rand_vec = True  # drawn from the env's generator, which a seeded reset seeds
     return env
 
 
@@ -130,7 +133,9 @@ class MetaworldStateEnv(Env):
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        raw, _ = self._env.reset(seed=seed)
+        if seed is not None:
+            self._env.seed(seed)
+        raw, _ = self._env.reset()
         self._succeeded = False
         return self._observation(raw), {"is_success": False}
 

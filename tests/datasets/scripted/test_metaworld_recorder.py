@@ -1,0 +1,52 @@
+"""Scripted MetaWorld demonstrations: several tasks in one LeRobotDataset, each frame's task string, only
+successful episodes, the features of the mw_state env, and bad tasks refused before anything is written."""
+
+import json
+
+import numpy as np
+import pytest
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_meat.datasets.scripted.metaworld_recorder import (
+    MetaworldRecordingConfig,
+    metaworld_tasks,
+    record_metaworld_dataset,
+)
+from lerobot_meat.envs.configs import MetaworldStateEnvConfig
+from lerobot_meat.tasks import get_task
+
+
+def test_two_tasks_in_one_dataset_with_their_task_strings(tmp_path):
+    root = tmp_path / "mt2"
+    tasks = ("metaworld_reach", "metaworld_drawer_close")
+    summary = record_metaworld_dataset(MetaworldRecordingConfig(tasks, root, num_episodes=2, task_code=True))
+    assert summary["n_saved"] == 4 and list(summary["per_task"]) == list(tasks)
+    for task in tasks:
+        rate = summary["per_task"][task]["success_rate"]
+        assert summary["per_task"][task]["n_saved"] == 2 and 0 < rate <= 1
+    assert json.loads((root / "scripted_summary.json").read_text())["tasks"] == list(tasks)
+    dataset = LeRobotDataset("local/mt2", root=root)
+    assert dataset.num_episodes == 4
+    instructions = [get_task(task).instruction for task in tasks]
+    assert sorted(dataset.meta.tasks.index) == sorted(instructions)
+    first, last = dataset[0], dataset[dataset.num_frames - 1]
+    assert first["task"] == instructions[0] and last["task"] == instructions[1]
+    # the features are the env's: a checkpoint trained here runs under --env.type=mw_state unchanged
+    env_features = MetaworldStateEnvConfig(task=get_task(tasks[0]).gym_id, task_code=True).features
+    assert tuple(first["observation.environment_state"].shape) == env_features["environment_state"].shape
+    assert tuple(first["observation.state"].shape) == env_features["agent_pos"].shape
+    np.testing.assert_array_equal(first["observation.environment_state"][35:].numpy(), np.eye(10)[0])
+    np.testing.assert_array_equal(last["observation.environment_state"][35:].numpy(), np.eye(10)[5])
+    # every saved episode reaches success, and its last frames are after it
+    stages = np.array([dataset.hf_dataset[i]["reward_stage"].item() for i in range(dataset.num_frames)])
+    assert stages[-1] == 1 and stages[0] == 0
+
+
+def test_bad_tasks_are_refused_and_nothing_is_written(tmp_path):
+    root = tmp_path / "bad"
+    with pytest.raises(ValueError, match="--tasks must be distinct MetaWorld tasks"):
+        MetaworldRecordingConfig(("metaworld_reach", "transfer_cube"), root)
+    with pytest.raises(ValueError, match="--tasks must be distinct"):
+        MetaworldRecordingConfig(("metaworld_reach", "metaworld_reach"), root)
+    assert not root.exists() and not root.with_name("bad.partial").exists()
+    assert metaworld_tasks()[:2] == ["metaworld_reach", "metaworld_push"]
