@@ -145,8 +145,9 @@ if wants report; then
         [[ ! -f $routing/table3.json ]] || continue
         rm -rf "$routing.partial"
         "$BIN/lerobot-meat-routing" --policy.path="$OUT/train/meat/seed_$seed/checkpoints/last/pretrained_model" \
-            --dataset.root="$OUT/data" --dataset.repo_id=local/chopsticks --dataset.gripper_phases \
-            --dataset.video_backend=pyav --episodes="$ROUTING_EPISODES" --output-dir="$routing.partial" --no-progress
+            --dataset.root="$OUT/data" --dataset.repo_id=local/chopsticks --dataset.gripper_phases=true \
+            --dataset.video_backend=pyav --episodes="$ROUTING_EPISODES" --output_dir="$routing.partial" \
+            --progress=false
         rm -rf "$routing"
         mv "$routing.partial" "$routing"
     done; fi

@@ -71,14 +71,14 @@ class FakeCLIs:
             output = Path(args["output_dir"]) / "chunk_error.json"  # measure's fixed file in the run dir
             ChunkErrors("ckpt", "act", 3, [0, 1], sums, counts).save(output)
         elif name == "lerobot-meat-routing":
-            Path(args["output-dir"]).mkdir(parents=True)
+            Path(args["output_dir"]).mkdir(parents=True)
             row = {
                 "variant": "MEAT",
                 "normalized_entropy": 0.9,
                 "effective_experts": 3.5,
                 "kl_to_uniform": 0.1,
             }
-            (Path(args["output-dir"]) / "table3.json").write_text(json.dumps([row]))
+            (Path(args["output_dir"]) / "table3.json").write_text(json.dumps([row]))
         return 0
 
 

@@ -103,9 +103,9 @@ def test_the_cpu_plans_commands():
         "--dataset.repo_id=local/transfer_cube",
         data,
         "--episodes=5",
-        "--device=cpu",
-        "--output-dir=/out/runs/transfer_cube/meat/seed_0/routing",
-        "--no-progress",
+        "--policy.device=cpu",
+        "--output_dir=/out/runs/transfer_cube/meat/seed_0/routing",
+        "--progress=false",
     ]
     assert list(run_commands(plan, OUT, run)) == ["train", "eval", "chunk_error"]
     assert list(run_commands(plan, OUT, meat)) == ["train", "eval", "chunk_error", "routing"]
@@ -142,7 +142,7 @@ def test_optional_settings_appear_only_when_set(plan_dict):
     assert not any(arg.startswith("--env.cameras") for arg in eval_command(plan, OUT, cube))
     assert "--env.fps=25" in eval_command(plan, OUT, cube)
     assert train_command(plan, OUT, cube)[-1] == "--policy.use_amp=true"
-    assert not any(arg.startswith("--max-steps") for arg in routing_command(plan, OUT, cube))
+    assert not any(arg.startswith("--max_steps") for arg in routing_command(plan, OUT, cube))
     assert not any(arg.startswith("--subtasks") for arg in record)
 
 

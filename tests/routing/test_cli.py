@@ -4,6 +4,7 @@ compare, and a short gym-aloha rollout)."""
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -18,25 +19,39 @@ PHASES = ["approach", "grasp", "lift"]
 
 
 def test_env_flags_parse_into_the_env_types_config_as_lerobot_eval_parses_them():
-    import lerobot_policy_meat  # noqa: F401  (registers the env types, as register_third_party_plugins does)
-    from lerobot_meat.routing.cli import RoutingInputError, parse_env_config
+    from lerobot_meat.command_line import CommandError
+    from lerobot_meat.routing.cli import COMMAND
 
-    default = parse_env_config([])
-    assert (default.type, default.task) == ("aloha", "AlohaTransferCube-v0")
-    cfg = parse_env_config(
-        [
-            "--env.type=aloha_fast",
-            "--env.cameras=[top,angle]",
-            "--env.shadows=false",
-            "--env.episode_length=9",
-        ],
-        max_steps=5,
-    )
+    default = COMMAND.parse(["--policy.path=p"])
+    assert (default.source, default.env.type, default.env.task) == ("env", "aloha", "AlohaTransferCube-v0")
+    other = COMMAND.parse(["--policy.path=p", "--env.type=aloha"]).env  # another type: its own default task
+    assert (other.type, other.task) == ("aloha", "AlohaInsertion-v0")
+    flags = [
+        "--env.type=aloha_fast",
+        "--env.cameras=[top,angle]",
+        "--env.shadows=false",
+        "--env.episode_length=9",
+    ]
+    cfg = COMMAND.parse(["--policy.path=p", *flags, "--env.episode_length=9", "--max_steps=5"]).env
     assert (cfg.type, cfg.task, cfg.cameras, cfg.shadows, cfg.episode_length) == (
         "aloha_fast", "AlohaTransferCube-v0", ["top", "angle"], False, 5
     )  # fmt: skip
-    with pytest.raises(RoutingInputError, match="env.cameras"):  # the env config's own message, one line
-        parse_env_config(["--env.type=aloha_fast", "--env.cameras=[wrist]"])
+    refused = {
+        "--env.cameras entries must be in": [
+            "--env.type=aloha_fast",
+            "--env.cameras=[wrist]",
+        ],  # the env's own
+        "--env.type is required with other --env.* flags": ["--env.task=AlohaInsertion-v0"],
+        "unrecognized arguments: --env.tsk": ["--env.type=aloha", "--env.tsk=AlohaInsertion-v0"],
+        "--env.* flags apply to --source=env only": ["--dataset.root=d", "--env.type=aloha_fast"],
+        "--source=dataset needs --dataset.root": ["--source=dataset"],
+        "--dataset.video_backend must be one of": ["--dataset.root=d", "--dataset.video_backend=ffmpeg"],
+    }
+    for expected, argv in refused.items():
+        with pytest.raises(CommandError, match=re.escape(expected)):
+            COMMAND.parse(["--policy.path=p", *argv])
+    with pytest.raises(CommandError, match=re.escape("--policy.path is required")):
+        COMMAND.parse(["--dataset.root=d"])
 
 
 @pytest.mark.parametrize("kind", ["missing", "no_config", "not_meat", "bad_hub_id", "truncated"])
@@ -65,7 +80,7 @@ def test_a_bad_policy_path_is_one_clear_line(kind, tmp_path, capsys):
         expected = f"{weights} cannot be read as safetensors weights"
     else:
         path, expected = "nobody/no-such-model", "cannot load a policy config"
-    assert main([f"--policy.path={path}", "--source=env", f"--output-dir={tmp_path / 'out'}"]) == 2
+    assert main([f"--policy.path={path}", "--source=env", f"--output_dir={tmp_path / 'out'}"]) == 2
     message = capsys.readouterr().err.strip()
     assert expected in message and "\n" not in message, message
 
@@ -97,7 +112,7 @@ def checkpoints(tmp_path_factory):
 def run_cli(args: list[str], cwd: Path) -> str:
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     result = subprocess.run(
-        [sys.executable, "-m", "lerobot_meat.routing.cli", *args, "--no-progress"],
+        [sys.executable, "-m", "lerobot_meat.routing.cli", *args, "--progress=false"],
         cwd=cwd,
         env=env,
         capture_output=True,
@@ -137,10 +152,10 @@ def test_cli_dataset_replay_with_a_comparison(checkpoints, tmp_path, assert_mode
             "--source=dataset",
             "--dataset.repo_id=local/phases",
             f"--dataset.root={dataset}",
-            "--max-steps=10",
-            "--batch-size=5",
-            f"--output-dir={out}",
-            "--hidden-samples=50",
+            "--max_steps=10",
+            "--batch_size=5",
+            f"--output_dir={out}",
+            "--hidden_samples=50",
         ],
         cwd=tmp_path,
     )
@@ -192,7 +207,7 @@ def test_gripper_phases_on_a_state_without_a_gripper_is_one_clear_line(checkpoin
 
     dataset, meat, _ = checkpoints
     flags = [f"--policy.path={meat}", "--dataset.repo_id=local/phases", f"--dataset.root={dataset}",
-             "--dataset.gripper_phases", f"--output-dir={tmp_path / 'out'}", "--no-progress"]  # fmt: skip
+             "--dataset.gripper_phases=true", f"--output_dir={tmp_path / 'out'}"]  # fmt: skip
     assert main(flags) == 2
     message = capsys.readouterr().err.strip()
     assert "'gripper.pos'" in message and "observation.state" in message and "\n" not in message, message
@@ -210,10 +225,10 @@ def test_an_output_dir_that_overlaps_an_input_is_refused_before_anything_runs(
     output_dir = {"checkpoint": meat, "inside_checkpoint": meat / "routing", "dataset_parent": dataset.parent}
     before = sorted(path.name for path in meat.iterdir())
     flags = [f"--policy.path={meat}", "--dataset.repo_id=local/phases", f"--dataset.root={dataset}",
-             f"--output-dir={output_dir[where]}", "--no-progress"]  # fmt: skip
+             f"--output_dir={output_dir[where]}", "--progress=false"]  # fmt: skip
     assert main(flags) == 2
     message = capsys.readouterr().err.strip()
-    assert f"--output-dir={output_dir[where]}" in message and "the input" in message and "\n" not in message
+    assert f"--output_dir={output_dir[where]}" in message and "the input" in message and "\n" not in message
     assert sorted(path.name for path in meat.iterdir()) == before
 
 
@@ -226,10 +241,10 @@ def test_ctrl_c_is_one_line_and_exit_130(checkpoints, tmp_path, capsys, monkeypa
     monkeypatch.setattr(sources, "replay_dataset", interrupted)
     dataset, meat, _ = checkpoints
     flags = [f"--policy.path={meat}", "--dataset.repo_id=local/phases", f"--dataset.root={dataset}",
-             f"--output-dir={tmp_path / 'out'}", "--no-progress"]  # fmt: skip
+             f"--output_dir={tmp_path / 'out'}", "--progress=false"]  # fmt: skip
     assert cli.main(flags) == 130
     assert capsys.readouterr().err.strip() == (
-        "lerobot-meat-routing: interrupted; --output-dir may hold part of a report"
+        "lerobot-meat-routing: interrupted; --output_dir may hold part of a report"
     )
 
 
@@ -245,7 +260,7 @@ def test_cli_short_sim_rollout(checkpoints, tmp_path, assert_model_report):
             "--env.task=AlohaTransferCube-v0",
             "--env.episode_length=10",
             "--episodes=1",
-            f"--output-dir={out}",
+            f"--output_dir={out}",
         ],
         cwd=tmp_path,
     )

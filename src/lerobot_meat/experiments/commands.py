@@ -210,12 +210,12 @@ def routing_command(plan: Plan, store: RunStore, run: Run) -> list[str]:
         f"--dataset.repo_id=local/{run.task}",
         f"--dataset.root={store.dataset_root(run.task)}",
         f"--episodes={routing.episodes}",
-        f"--device={plan.eval.device}",
-        f"--output-dir={store.run_dir(run) / 'routing'}",
-        "--no-progress",
+        f"--policy.device={plan.eval.device}",
+        f"--output_dir={store.run_dir(run) / 'routing'}",
+        "--progress=false",
     ]
     if routing.max_steps is not None:
-        cmd.append(f"--max-steps={routing.max_steps}")
+        cmd.append(f"--max_steps={routing.max_steps}")
     return cmd
 
 

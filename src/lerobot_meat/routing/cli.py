@@ -2,116 +2,101 @@
 
     lerobot-meat-routing --policy.path=outputs/train/meat/checkpoints/last/pretrained_model \\
         --source=dataset --dataset.repo_id=local/aloha --dataset.root=data/aloha --episodes=5 \\
-        --output-dir=outputs/routing
+        --output_dir=outputs/routing
 
     lerobot-meat-routing --policy.path=... --compare=<aux-free checkpoint> \\
-        --source=env --env.type=aloha_fast --env.task=AlohaTransferCube-v0 --episodes=10 --output-dir=...
+        --source=env --env.type=aloha_fast --env.task=AlohaTransferCube-v0 --episodes=10 --output_dir=...
 
-Flags follow the lab's one style: what LeRobot configures keeps LeRobot's dotted names (`--policy.path`,
-`--dataset.root`, and every `--env.<field>`, parsed by draccus into the env type's `EnvConfig` exactly as
-`lerobot-eval` parses them); the command's own options are dashed (`--output-dir`).
+One draccus config, `RoutingConfig`: the env is LeRobot's `EnvConfig` choice type, so `--env.type` picks the
+env and every `--env.<field>` is that type's, parsed exactly as `lerobot-eval` parses them (default:
+`aloha` on `AlohaTransferCube-v0`; another `--env.type` starts from that type's own defaults).
 
 A thin wrapper: loading is `sources.load_policy`, collection `sources.replay_dataset` / `sources.rollout_env`,
 analysis and files `report.write_report` / `report.write_comparison`.
 """
 
-import argparse
+from __future__ import annotations
+
+import dataclasses
 import math
 import os
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
+from lerobot.envs.configs import AlohaEnv, EnvConfig
+
+import lerobot_meat.envs.configs  # noqa: F401 - registers the lab's env types (--env.type=aloha_fast, ...)
+from lerobot_meat.command_line import Command, CommandError, PhasedDatasetConfig, PolicyPathConfig
 from lerobot_meat.outputs import OutputConflictError, check_outside_inputs
 from lerobot_meat.tasks import TASKS
 
 LABELS = {"aux_loss": "MEAT", "aux_free": "Aux-free", "none": "No balancing"}
+SOURCES = ("dataset", "env")
+VIDEO_BACKENDS = ("pyav", "torchcodec", "video_reader")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="lerobot-meat-routing",
-        description="Routing statistics and figures of a MEAT checkpoint (Table 3, Tables 6/7, Figs. 6-10).",
-        epilog="exit status: 0 when the report is written, 2 for a bad flag, checkpoint, dataset or an "
-        "--output-dir that is, contains or lies inside an input (one line), 130 on Ctrl-C.",
-    )
-    parser.add_argument(
-        "--policy.path",
-        dest="policy_path",
-        required=True,
-        help="checkpoint dir (.../pretrained_model) or Hub repo id",
-    )
-    parser.add_argument("--compare", default=None, help="a second checkpoint reported side by side (Table 3)")
-    parser.add_argument("--label", default=None, help="name of the first model (default from its balancing)")
-    parser.add_argument("--compare-label", default=None, help="name of the --compare model")
-    parser.add_argument(
-        "--source",
-        choices=("dataset", "env"),
-        default=None,
-        help="replay a LeRobotDataset or roll out in simulation (default: dataset if given)",
-    )
-    parser.add_argument("--dataset.repo_id", dest="dataset_repo_id", default=None)
-    parser.add_argument("--dataset.root", dest="dataset_root", default=None)
-    parser.add_argument(
-        "--dataset.phase_column",
-        dest="phase_column",
-        default=None,
-        help="per-frame phase label column (default: phase_index, phase, ... if present)",
-    )
-    parser.add_argument(
-        "--dataset.phase_names",
-        dest="phase_names",
-        default=None,
-        help="comma-separated names of the phase labels 0, 1, ...",
-    )
-    parser.add_argument(
-        "--dataset.gripper_phases",
-        dest="gripper_phases",
-        action="store_true",
-        help="no phase column: label frames by the grasp cycles of observation.state's gripper.pos "
-        "(0 open, 1 closed): reach_1, hold_1, reach_2, ...",
-    )
-    parser.add_argument(
-        "--dataset.video_backend",
-        dest="video_backend",
-        choices=("pyav", "torchcodec", "video_reader"),
-        default=None,
-        help="video decoder of a dataset with videos: pyav or torchcodec (default: LeRobot's)",
-    )
-    # `--env.<field>=<value>` flags (default: DEFAULT_ENV_FLAGS) are not argparse options:
-    # `parse_env_config` hands them to draccus.
-    parser.add_argument(
-        "--episodes",
-        type=int,
-        default=None,
-        help="dataset: the first N episodes (default all); env: N rollouts (default 1)",
-    )
-    parser.add_argument(
-        "--max-steps",
-        type=int,
-        default=None,
-        help="steps (frames) per episode at most; for env it overrides --env.episode_length",
-    )
-    parser.add_argument("--batch-size", type=int, default=8, help="frames per forward pass in dataset replay")
-    parser.add_argument("--output-dir", default="outputs/routing")
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument("--seed", type=int, default=0, help="env seeds seed, seed+1, ...; reservoir sampling")
-    parser.add_argument("--k", type=int, default=5, help="nearest neighbours for NN agreement / cosine")
-    parser.add_argument(
-        "--layer",
-        default=None,
-        help="layer of the Fig. 10 PCA, e.g. decoder.6 (default: the last decoder layer)",
-    )
-    parser.add_argument(
-        "--hidden-samples",
-        type=int,
-        default=2000,
-        help="tokens per layer whose hidden state is kept for the PCA (reservoir sample)",
-    )
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
-    return parser
+def default_env() -> EnvConfig:
+    """The env of `--source=env` when no `--env.type` is given: gym-aloha's transfer-cube task."""
+    return AlohaEnv(task=TASKS["transfer_cube"].gym_id)
+
+
+@dataclass
+class RoutingDatasetConfig(PhasedDatasetConfig):
+    """The replayed LeRobotDataset and how its frames get their phase labels."""
+
+    phase_names: list[str] | None = None  # names of the phase labels 0, 1, ..., e.g. '[reach,grasp,lift]'
+    # No phase column: label frames by the grasp cycles of observation.state's gripper.pos (0 open, 1 closed):
+    # reach_1, hold_1, reach_2, ...
+    gripper_phases: bool = False
+    video_backend: str | None = None  # video decoder of a dataset with videos: pyav or torchcodec
+
+    def __post_init__(self) -> None:
+        if self.video_backend is not None and self.video_backend not in VIDEO_BACKENDS:
+            raise ValueError(
+                f"--dataset.video_backend must be one of {list(VIDEO_BACKENDS)}, got {self.video_backend!r}"
+            )
+
+
+@dataclass
+class RoutingConfig:
+    policy: PolicyPathConfig = field(default_factory=PolicyPathConfig)
+    compare: str | None = None  # a second checkpoint reported side by side (Table 3)
+    label: str | None = None  # name of the first model (default from its balancing)
+    compare_label: str | None = None  # name of the --compare model
+    source: str | None = None  # replay a dataset or roll out an env (default: dataset if one is given)
+    dataset: RoutingDatasetConfig = field(default_factory=RoutingDatasetConfig)
+    env: EnvConfig = field(default_factory=default_env)  # --source=env: the env, as lerobot-eval's --env.*
+    episodes: int | None = None  # dataset: the first N episodes (default all); env: N rollouts (default 1)
+    max_steps: int | None = None  # steps (frames) per episode at most; env: overrides --env.episode_length
+    batch_size: int = 8  # frames per forward pass in dataset replay
+    output_dir: Path = Path("outputs/routing")
+    seed: int = 0  # env seeds seed, seed+1, ...; reservoir sampling
+    k: int = 5  # nearest neighbours for NN agreement / cosine
+    layer: str | None = None  # layer of the Fig. 10 PCA, e.g. decoder.6 (default: the last decoder layer)
+    hidden_samples: int = 2000  # tokens per layer whose hidden state is kept for the PCA (reservoir sample)
+    progress: bool = True  # progress bars
+
+    def __post_init__(self) -> None:
+        if self.policy.path is None:
+            raise ValueError("--policy.path is required: a MEAT checkpoint (.../pretrained_model) or Hub id")
+        given_dataset = self.dataset.root is not None or self.dataset.repo_id is not None
+        if self.source is None:
+            self.source = "dataset" if given_dataset else "env"
+        if self.source not in SOURCES:
+            raise ValueError(f"--source must be one of {list(SOURCES)}, got {self.source!r}")
+        if self.source == "dataset" and not given_dataset:
+            raise ValueError("--source=dataset needs --dataset.root and/or --dataset.repo_id")
+        if self.source == "dataset" and self.env != default_env():
+            raise ValueError("--env.* flags apply to --source=env only")
+        for name in ("episodes", "max_steps", "batch_size", "k", "hidden_samples"):
+            value = getattr(self, name)
+            if value is not None and value < 1:
+                raise ValueError(f"--{name} must be >= 1, got {value}")
+        if self.source == "env" and self.max_steps is not None:
+            # As `--env.episode_length=<max_steps>` would: the env config's own checks see the value.
+            self.env = dataclasses.replace(self.env, episode_length=self.max_steps)
 
 
 def _label(loaded, requested: str | None, taken: Sequence[str]) -> str:
@@ -121,36 +106,33 @@ def _label(loaded, requested: str | None, taken: Sequence[str]) -> str:
     return label
 
 
-def _collect(loaded, args):
-    from lerobot_meat.routing import sources
+def _collect(loaded, config: RoutingConfig):
+    from lerobot_meat.routing import sources  # noqa: PLC0415 - torch, lerobot's datasets
 
-    if args.source == "dataset":
-        if args.dataset_root is None and args.dataset_repo_id is None:
-            raise RoutingInputError("--source=dataset needs --dataset.root and/or --dataset.repo_id")
-        repo_id = args.dataset_repo_id or f"local/{Path(args.dataset_root).name}"
-        names = args.phase_names.split(",") if args.phase_names else None
+    if config.source == "dataset":
+        dataset = config.dataset
         return sources.replay_dataset(
             loaded,
-            repo_id,
-            args.dataset_root,
-            episodes=args.episodes,
-            max_steps=args.max_steps,
-            batch_size=args.batch_size,
-            phase_column=args.phase_column,
-            phase_names=names,
-            gripper_phases=args.gripper_phases,
-            video_backend=args.video_backend,
-            hidden_samples=args.hidden_samples,
-            seed=args.seed,
-            progress_bar=not args.no_progress,
+            dataset.resolved_repo_id(),
+            dataset.root,
+            episodes=config.episodes,
+            max_steps=config.max_steps,
+            batch_size=config.batch_size,
+            phase_column=dataset.phase_column,
+            phase_names=dataset.phase_names,
+            gripper_phases=dataset.gripper_phases,
+            video_backend=dataset.video_backend,
+            hidden_samples=config.hidden_samples,
+            seed=config.seed,
+            progress_bar=config.progress,
         )
     return sources.rollout_env(
         loaded,
-        args.env_config,
-        n_episodes=args.episodes or 1,
-        seed=args.seed,
-        hidden_samples=args.hidden_samples,
-        progress_bar=not args.no_progress,
+        config.env,
+        n_episodes=config.episodes or 1,
+        seed=config.seed,
+        hidden_samples=config.hidden_samples,
+        progress_bar=config.progress,
     )
 
 
@@ -174,104 +156,45 @@ def _summary_line(label: str, result: dict) -> str:
     )
 
 
-DEFAULT_ENV_FLAGS = ("--env.type=aloha", f"--env.task={TASKS['transfer_cube'].gym_id}")
+def routing_report(config: RoutingConfig) -> None:
+    from lerobot_meat.routing import report, sources  # noqa: PLC0415 - torch, matplotlib
 
-
-def parse_env_config(env_flags: Sequence[str], max_steps: int | None = None) -> Any:
-    """The `EnvConfig` that `--env.<field>=<value>` flags describe, parsed by draccus as lerobot-eval does.
-
-    The env types that plugins register must be registered first (`register_third_party_plugins`).
-
-    Raises:
-        RoutingInputError: with one line naming the bad flag or field.
-    """
-    import draccus  # noqa: PLC0415
-    from lerobot.envs.configs import EnvConfig  # noqa: PLC0415
-
-    @dataclass
-    class _EnvFlags:
-        env: EnvConfig
-
-    given = {flag.partition("=")[0] for flag in env_flags}
-    flags = [flag for flag in DEFAULT_ENV_FLAGS if flag.partition("=")[0] not in given]
-    if "--env.type" in given and "--env.task" not in given:
-        flags = []  # another env type: its own default task
-    flags += list(env_flags)
-    if max_steps is not None:
-        flags.append(f"--env.episode_length={max_steps}")
+    output_dir = Path(config.output_dir)
     try:
-        return draccus.parse(config_class=_EnvFlags, args=flags).env
-    except draccus.utils.ParsingError as error:
-        cause = error.__cause__ or error.__context__
-        raise RoutingInputError(f"bad --env flags {flags}: {cause or error}") from None
-
-
-class RoutingInputError(ValueError):
-    """A bad flag, checkpoint or dataset, found before or while reading it: one line, exit status 2."""
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Exit status 0 when the report is written, 2 for a bad flag, path or dataset (one line), 130 on
-    Ctrl-C."""
-    try:
-        return _report(argv)
-    except (RoutingInputError, OutputConflictError) as error:
-        print(f"lerobot-meat-routing: {error}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("lerobot-meat-routing: interrupted; --output-dir may hold part of a report", file=sys.stderr)
-        return 130
-
-
-def _report(argv: Sequence[str] | None) -> int:
-    parser = build_parser()
-    args, extra = parser.parse_known_args(argv)
-    unknown = [item for item in extra if not (item.startswith("--env.") and "=" in item)]
-    if unknown:
-        parser.error(f"unrecognized arguments: {' '.join(unknown)}")
-    os.environ.setdefault("MUJOCO_GL", "egl")  # gym-aloha renders on CPU only through EGL here
-    if args.source is None:
-        args.source = "dataset" if (args.dataset_root or args.dataset_repo_id) else "env"
-
-    from lerobot.utils.import_utils import register_third_party_plugins
-
-    from lerobot_meat.routing import report, sources
-
-    # As lerobot-eval does: plugins may register policy and env types (e.g. an `aloha_fast` env).
-    register_third_party_plugins()
-    if args.source == "dataset" and extra:
-        parser.error(f"--env.* flags apply to --source=env only, got {' '.join(extra)}")
-    args.env_config = parse_env_config(extra, args.max_steps) if args.source == "env" else None
-    output_dir = Path(args.output_dir)
-    check_outside_inputs(output_dir, [args.policy_path, args.compare, args.dataset_root], "--output-dir")
-    paths = [(args.policy_path, args.label)] + ([(args.compare, args.compare_label)] if args.compare else [])
+        inputs = [config.policy.path, config.compare, config.dataset.root]
+        check_outside_inputs(output_dir, inputs, "--output_dir")
+    except OutputConflictError as error:
+        raise CommandError(str(error)) from error
+    paths = [(config.policy.path, config.label)]
+    if config.compare:
+        paths.append((config.compare, config.compare_label))
     models: dict = {}
     source_info: dict = {}
     for path, requested in paths:
         try:
-            loaded = sources.load_policy(path, args.device)
+            loaded = sources.load_policy(path, config.policy.device)
         except sources.PolicyPathError as error:
-            raise RoutingInputError(f"--policy.path / --compare: {error}") from None
+            raise CommandError(f"--policy.path / --compare: {error}") from None
         label = _label(loaded, requested, list(models))
         try:
-            recorder, source_info = _collect(loaded, args)
+            recorder, source_info = _collect(loaded, config)
         except sources.DatasetFlagError as error:
-            raise RoutingInputError(str(error)) from None
+            raise CommandError(str(error)) from None
         records = recorder.records()
-        model_dir = output_dir / report.slug(label) if args.compare else output_dir
+        model_dir = output_dir / report.slug(label) if config.compare else output_dir
         result = report.write_report(
             records,
             model_dir,
             label=label,
             source={**source_info, "policy": str(path)},
-            k=args.k,
-            layer=args.layer,
+            k=config.k,
+            layer=config.layer,
         )
         models[label] = (records, result)
-    if args.compare:
+    if config.compare:
         report.write_comparison(models, output_dir, source_info)
 
-    print(f"\nMEAT routing report ({args.source}) written to {output_dir}/")
+    print(f"\nMEAT routing report ({config.source}) written to {output_dir}/")
     for label, (_, result) in models.items():
         print(_summary_line(label, result))
         excluded = [result["layers"][n]["name"] for n in result["excluded_saturated"]]
@@ -280,7 +203,40 @@ def _report(argv: Sequence[str] | None) -> int:
                 f"{'':>16}saturated (Appendix B, left out of the representative table): {', '.join(excluded)}"
             )
     print(f"Tables: table3.md, layers.md; figures: fig6/7/8/10_*.png; report: {output_dir / 'report.md'}")
-    return 0
+
+
+@dataclass(frozen=True)
+class RoutingCommand(Command[RoutingConfig]):
+    """A `Command` that names a missing `--env.type` (draccus says "Expected a dict with a 'type' key")."""
+
+    def parse(self, argv: Sequence[str]) -> RoutingConfig:
+        names = [arg.partition("=")[0] for arg in argv]
+        if "--env.type" not in names and any(name.startswith("--env.") for name in names):
+            raise CommandError(
+                "--env.type is required with other --env.* flags: it picks the env they configure, as in "
+                "lerobot-eval (e.g. --env.type=aloha --env.task=AlohaInsertion-v0)"
+            )
+        return super().parse(argv)
+
+
+COMMAND = RoutingCommand(
+    prog="lerobot-meat-routing",
+    config_class=RoutingConfig,
+    run=routing_report,
+    description="Routing statistics and figures of a MEAT checkpoint (Table 3, Tables 6/7, Figs. 6-10).",
+    exit_status="exit status: 0 when the report is written, 2 for a bad flag, checkpoint, dataset or an "
+    "--output_dir that is, contains or lies inside an input (one line), 130 on Ctrl-C.",
+    interrupted="interrupted; --output_dir may hold part of a report",
+)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")  # gym-aloha renders on CPU only through EGL here
+    from lerobot.utils.import_utils import register_third_party_plugins  # noqa: PLC0415
+
+    # As lerobot-eval does, before its flags are parsed: plugins may register policy and env types.
+    register_third_party_plugins()
+    return COMMAND.main(argv)
 
 
 if __name__ == "__main__":
