@@ -62,6 +62,20 @@ class DatasetConfig:
 
 
 @dataclass
+class DatasetRecordConfig(DatasetConfig):
+    """`--dataset.root`, `--dataset.repo_id`, `--dataset.num_episodes`: a LeRobotDataset to write, as
+    lerobot-record takes it. The root is required: these commands write a local dataset, not the Hub cache."""
+
+    num_episodes: int | None = None  # the episodes to write (default: the command's)
+
+    def __post_init__(self) -> None:
+        if self.root is None:
+            raise ValueError("--dataset.root is required: where to write the dataset")
+        if self.num_episodes is not None and self.num_episodes < 1:
+            raise ValueError(f"--dataset.num_episodes must be >= 1, got {self.num_episodes}")
+
+
+@dataclass
 class PhasedDatasetConfig(DatasetConfig):
     """`--dataset.phase_column` too: a LeRobotDataset read with its per-frame phase labels, as the held-out
     chunk error and the routing report read one."""

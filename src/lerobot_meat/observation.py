@@ -1,6 +1,6 @@
 """The observation spec: what a policy sees of a task (cameras, image size, object poses, render options).
 
-One dataclass, used by the env configs (`--env.*`), the scripted recorder (`--cameras`, `--image-height`...)
+One dataclass, used by the env configs (`--env.*`), the scripted recorder (`--cameras`, `--image_height`...)
 and experiment plans (`observation:`), so a dataset is recorded with exactly what its env will render at
 evaluation. Like `tasks`, this module imports no simulator.
 """

@@ -84,7 +84,7 @@ def check_destination(
     kind: OutputKind,
     overwrite: bool,
     inputs: Iterable[Path | str | None] = (),
-    flag: str = "--overwrite",
+    flag: str = "--overwrite=true",
 ) -> None:
     """Refuse, before anything is read or written, a destination that would lose data.
 

@@ -66,7 +66,7 @@ KITCHEN_SUBTASKS = (
 KITCHEN_COMPLETE_TASKS = ("microwave", "kettle", "light switch", "slide cabinet")
 # The task set of D4RL's partial and mixed datasets (KitchenMicrowaveKettleBottomBurnerLightV0), D4RL's order.
 KITCHEN_PARTIAL_TASKS = ("microwave", "kettle", "bottom burner", "light switch")
-# The named task sets (`lerobot-meat-scripted --subtasks NAME`) and their instructions.
+# The named task sets (`lerobot-meat-scripted --subtasks=NAME`) and their instructions.
 KITCHEN_TASK_SETS = {"complete": KITCHEN_COMPLETE_TASKS, "partial": KITCHEN_PARTIAL_TASKS}
 KITCHEN_INSTRUCTIONS = {
     KITCHEN_COMPLETE_TASKS: "Open the microwave, move the kettle, turn the light on, slide the cabinet open.",

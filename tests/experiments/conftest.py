@@ -40,12 +40,12 @@ class FakeCLIs:
         stderr.write_text("")
         args = dict(arg.lstrip("-").split("=", 1) for arg in cmd[1:] if "=" in arg)
         name = Path(cmd[0]).name
-        if cmd[1:3] == ["-m", "lerobot_meat.datasets.convert"]:  # lerobot-meat-convert FORMAT SRC DST
-            (Path(cmd[5]) / "meta").mkdir(parents=True, exist_ok=True)
-            (Path(cmd[5]) / "meta" / "info.json").write_text(json.dumps({"total_episodes": 2}))
+        if cmd[1:3] == ["-m", "lerobot_meat.datasets.convert"]:  # lerobot-meat-convert
+            (Path(args["dataset.root"]) / "meta").mkdir(parents=True, exist_ok=True)
+            (Path(args["dataset.root"]) / "meta" / "info.json").write_text(json.dumps({"total_episodes": 2}))
         if name == "lerobot-meat-scripted":
             root = Path(args["dataset.root"])
-            root.mkdir(parents=True, exist_ok=True)  # --overwrite
+            root.mkdir(parents=True, exist_ok=True)  # --overwrite=true
             summary = {
                 "task": args["task"],
                 "n_episodes": 2,

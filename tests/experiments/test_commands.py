@@ -13,7 +13,10 @@ from lerobot_meat.experiments.commands import (
     record_command,
     routing_command,
     run_commands,
+    source_run,
+    start_checkpoint,
     train_command,
+    upcycle_command,
 )
 from lerobot_meat.experiments.plan import PlanError, Run, load_plan, parse_plan
 from lerobot_meat.experiments.store import RunStore
@@ -46,13 +49,13 @@ def test_the_cpu_plans_commands():
         "--dataset.root=/out/data/transfer_cube",
         "--dataset.repo_id=local/transfer_cube",
         "--dataset.num_episodes=50",
-        "--cameras=none",
-        "--image-height=480",
-        "--image-width=640",
+        "--cameras=[]",
+        "--image_height=480",
+        "--image_width=640",
         "--seed=0",
-        "--overwrite",
-        "--environment-state",
-        "--no-shadows",
+        "--overwrite=true",
+        "--environment_state=true",
+        "--shadows=false",
     ]
     assert train_command(plan, OUT, run)[1:] == [
         "--policy.type=act",
@@ -122,7 +125,7 @@ def test_the_cpu_plans_commands():
         "--dataset.root=/out/data/transfer_cube_heldout",
         "--dataset.repo_id=local/transfer_cube_heldout",
         "--dataset.num_episodes=20",
-        "--cameras=none",
+        "--cameras=[]",
     ]
 
 
@@ -134,7 +137,8 @@ def test_optional_settings_appear_only_when_set(plan_dict):
     plan_dict["routing"].pop("max_steps")
     plan = parse_plan(plan_dict)
     record = record_command(plan, OUT, "insertion")
-    assert "--only-success" in record and "--no-shadows" not in record and "--episode-length=60" in record
+    assert "--only_success=true" in record and "--episode_length=60" in record
+    assert "--shadows=false" not in record
     insertion, cube = Run("insertion", "meat", 0), Run("transfer_cube", "meat", 0)
     assert "--env.episode_length=500" in eval_command(plan, OUT, insertion)
     assert not any("episode_length" in arg for arg in eval_command(plan, OUT, cube))
@@ -158,6 +162,9 @@ def test_the_kitchen_plan_records_the_complete_set_and_can_record_the_partial_se
     assert "--subtasks=partial" in record_command(plan, OUT, "franka_kitchen")
     evaluation = eval_command(plan, OUT, Run("franka_kitchen", "meat", 0))
     assert '--env.tasks_to_complete=["microwave", "kettle", "bottom burner", "light switch"]' in evaluation
+    # A list of subtasks: the recorder's list flag, in the plan's order.
+    plan.dataset.subtasks = "slide cabinet, microwave"
+    assert '--subtasks=["slide cabinet", "microwave"]' in record_command(plan, OUT, "franka_kitchen")
 
 
 def test_routing_is_left_out_when_disabled(plan_dict):
@@ -184,10 +191,12 @@ def test_the_robomimic_plans_commands():
     plan = load_plan(PLANS / "gpu_robomimic.yaml")
     assert plan.success_summary == "seeds" and plan.eval_steps() == [16000]
     convert = dataset_command(plan, OUT, "tool_hang")
-    assert convert[1:4] == ["-m", "lerobot_meat.datasets.convert", "robomimic"]
-    assert convert[4:6] == ["datasets/tool_hang/ph/low_dim_v15.hdf5", "/out/data/tool_hang"]
-    for flag in ("--cameras=agentview", "--image-height=480", "--image-width=640", "--max-episodes=150",
-                 "--filter-key=train", "--no-environment-state"):  # fmt: skip
+    assert convert[1:6] == ["-m", "lerobot_meat.datasets.convert", "--format=robomimic",
+                            "--source=datasets/tool_hang/ph/low_dim_v15.hdf5",
+                            "--dataset.root=/out/data/tool_hang"]  # fmt: skip
+    for flag in ('--cameras=["agentview"]', "--image_height=480", "--image_width=640",
+                 "--dataset.num_episodes=150", "--filter_key=train", "--environment_state=false",
+                 "--overwrite=true", "--progress=false"):  # fmt: skip
         assert flag in convert
     tool_hang, transport = (Run(task, "meat", 0) for task in ("tool_hang", "transport"))
     assert "--policy.chunk_size=20" in train_command(plan, OUT, tool_hang)
@@ -233,3 +242,31 @@ def test_subtasks_are_for_kitchen_plans_only(plan_dict):
     plan_dict["dataset"]["subtasks"] = "partial"
     with pytest.raises(PlanError, match="'dataset.subtasks' is for franka_kitchen plans only"):
         parse_plan(plan_dict)
+
+
+def test_the_dataset_and_upcycling_command_lines_parse_with_the_commands_own_configs():
+    """What the builders write is what the real commands read: the config each command line describes."""
+    from lerobot_meat.datasets.convert.cli import COMMAND as CONVERT
+    from lerobot_meat.datasets.scripted.cli import COMMAND as SCRIPTED
+    from lerobot_meat.upcycling.cli import COMMAND as UPCYCLE
+
+    cube = load_plan(PLANS / "cpu_transfer_cube.yaml")
+    record = SCRIPTED.parse(record_command(cube, OUT, "transfer_cube")[1:])
+    assert record.dataset.root == Path("/out/data/transfer_cube") and record.dataset.num_episodes == 50
+    assert record.cameras == [] and record.environment_state and not record.shadows and record.overwrite
+    kitchen = load_plan(PLANS / "cpu_kitchen.yaml")
+    kitchen.dataset.subtasks = "slide cabinet, microwave"
+    subtasks = SCRIPTED.parse(record_command(kitchen, OUT, "franka_kitchen")[1:]).subtasks
+    assert subtasks == ["slide cabinet", "microwave"]
+    robomimic = load_plan(PLANS / "gpu_robomimic.yaml")
+    convert = CONVERT.parse(dataset_command(robomimic, OUT, "tool_hang")[3:])
+    assert convert.format == "robomimic" and convert.cameras == ["agentview"]
+    assert convert.dataset.num_episodes == 150 and convert.dataset.root == Path("/out/data/tool_hang")
+    assert not convert.environment_state and not convert.progress and convert.overwrite
+    upcycling = load_plan(PLANS / "cpu_upcycling.yaml")
+    run = next(run for run in upcycling.runs() if run.model == "meat_upcycled")
+    upcycling.models["meat_upcycled"].flags["moe_layers"] = ["encoder", "decoder"]  # a list, as JSON
+    upcycle = UPCYCLE.parse(upcycle_command(upcycling, OUT, run)[1:])
+    assert upcycle.act.path == str(start_checkpoint(upcycling, OUT, source_run(upcycling, run)))
+    assert upcycle.output_dir == OUT.run_dir(run) / "upcycled" and upcycle.seed == run.seed
+    assert upcycle.policy.options() == {"n_shared_experts": 0, "moe_layers": ["encoder", "decoder"]}

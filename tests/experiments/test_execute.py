@@ -105,7 +105,7 @@ def test_a_robomimic_plan_converts_its_sources_and_reports_table2(tmp_path, plan
     statuses = execute_plan(plan, tmp_path, executor=quiet(fake))
     assert {status.status for status in statuses.values()} == {"done"}
     converts = [cmd for cmd in fake.calls if cmd[1:3] == ["-m", "lerobot_meat.datasets.convert"]]
-    assert len(converts) == 1 and converts[0][3:5] == ["robomimic", "ph/low_dim_v15.hdf5"]
+    assert len(converts) == 1 and converts[0][3:5] == ["--format=robomimic", "--source=ph/low_dim_v15.hdf5"]
     evaluation = next(cmd for cmd in fake.calls if cmd[0].endswith("lerobot-eval"))
     assert "--env.type=robomimic" in evaluation and evaluation[-1] == "--eval.use_async_envs=true"
     results = aggregate_plan(plan, tmp_path, n_boot=100)
@@ -113,7 +113,7 @@ def test_a_robomimic_plan_converts_its_sources_and_reports_table2(tmp_path, plan
     assert (row.highest, row.average, row.seeds) == (25.0, 25.0, [0, 1])
     dry = []
     dry_run(plan, RunStore(tmp_path), plan.runs(), log=dry.append)
-    assert "lerobot_meat.datasets.convert robomimic ph/low_dim_v15.hdf5" in dry[0]
+    assert "lerobot_meat.datasets.convert --format=robomimic --source=ph/low_dim_v15.hdf5" in dry[0]
 
 
 def test_the_chunk_error_stage_records_held_out_episodes_once_and_reports_per_third(

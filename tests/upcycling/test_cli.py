@@ -33,8 +33,8 @@ def act_checkpoint(tmp_path_factory, act) -> tuple[Path, Path]:
 def test_the_command_writes_a_meat_checkpoint_with_acts_processors(act_checkpoint, tmp_path, capsys):
     _, act_path = act_checkpoint
     out = tmp_path / "meat"
-    assert main([f"--act.path={act_path}", f"--output-dir={out}", "--policy.n_shared_experts=0",
-                 "--policy.moe_layers=[encoder,decoder]"]) == 0  # fmt: skip
+    assert main([f"--act.path={act_path}", f"--output_dir={out}", "--policy.n_shared_experts=0",
+                 '--policy.moe_layers=["encoder", "decoder"]']) == 0  # fmt: skip
     meat = MEATPolicy.from_pretrained(out).eval()
     act = ACTPolicy.from_pretrained(act_path).eval()
     assert meat.config.n_shared_experts == 0 and meat.config.moe_layers == ["encoder", "decoder"]
@@ -50,21 +50,24 @@ def test_the_command_writes_a_meat_checkpoint_with_acts_processors(act_checkpoin
 def test_bad_checkpoints_and_existing_outputs_are_one_line(act_checkpoint, tmp_path, capsys):
     _, act_path = act_checkpoint
     meat_path = tmp_path / "meat"
-    assert main([f"--act.path={act_path}", f"--output-dir={meat_path}"]) == 0
+    assert main([f"--act.path={act_path}", f"--output_dir={meat_path}"]) == 0
     capsys.readouterr()
     cases = [
-        ([f"--act.path={meat_path}", f"--output-dir={tmp_path / 'x'}"], "is a 'meat' checkpoint"),
+        ([f"--act.path={meat_path}", f"--output_dir={tmp_path / 'x'}"], "is a 'meat' checkpoint"),
         (
-            [f"--act.path={tmp_path / 'none'}", f"--output-dir={tmp_path / 'y'}"],
+            [f"--act.path={tmp_path / 'none'}", f"--output_dir={tmp_path / 'y'}"],
             "cannot load a policy config",
         ),
-        ([f"--act.path={act_path}", f"--output-dir={meat_path}"], "already exists; pass --overwrite"),
-        ([f"--act.path={act_path}", f"--output-dir={tmp_path / 'z'}", "--policy.top_k=9"], "top_k"),
+        ([f"--act.path={act_path}", f"--output_dir={meat_path}"], "already exists; pass --overwrite=true"),
+        ([f"--act.path={act_path}", f"--output_dir={tmp_path / 'z'}", "--policy.top_k=9"], "top_k"),
+        ([f"--act.path={act_path}", f"--output_dir={tmp_path / 'z'}", "--policy.dim_model=8"], "dim_model"),
+        ([f"--act.path={act_path}"], "--output_dir is required"),
+        ([f"--output_dir={tmp_path / 'z'}"], "--act.path is required"),
     ]
     for argv, message in cases:
         assert main(argv) == 2
         err = capsys.readouterr().err.strip()
-        assert err.startswith("lerobot-meat-upcycle: ") and message in err, err
+        assert err.startswith("lerobot-meat-upcycle: error: ") and message in err, err
     assert not (tmp_path / "z").exists() and not (tmp_path / "z.partial").exists()
 
 
@@ -83,9 +86,9 @@ def test_an_output_dir_overlapping_the_act_checkpoint_or_not_a_checkpoint_is_ref
         (mine, f"{mine} is not a policy checkpoint (no config.json or model.safetensors; found results.csv)"),
     ]
     for output_dir, message in cases:
-        assert main([f"--act.path={act_path}", f"--output-dir={output_dir}", "--overwrite"]) == 2
+        assert main([f"--act.path={act_path}", f"--output_dir={output_dir}", "--overwrite=true"]) == 2
         err = capsys.readouterr().err.strip()
-        assert err.startswith("lerobot-meat-upcycle: ") and message in err and "\n" not in err, err
+        assert err.startswith("lerobot-meat-upcycle: error: ") and message in err and "\n" not in err, err
     assert {path.name: path.read_bytes() for path in act_path.iterdir()} == before
     assert (mine / "results.csv").read_text() == "1,2"
     assert PreTrainedConfig.from_pretrained(act_path).type == "act"
@@ -99,16 +102,17 @@ def test_a_truncated_act_checkpoint_is_one_line_and_exit_code_2(act_checkpoint, 
         (broken / path.name).write_bytes(path.read_bytes())
     weights = broken / "model.safetensors"
     weights.write_bytes(weights.read_bytes()[:1000])
-    assert main([f"--act.path={broken}", f"--output-dir={tmp_path / 'meat'}"]) == 2
+    assert main([f"--act.path={broken}", f"--output_dir={tmp_path / 'meat'}"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith(f"lerobot-meat-upcycle: {weights} cannot be read as safetensors weights"), err
+    expected = f"lerobot-meat-upcycle: error: {weights} cannot be read as safetensors weights"
+    assert err.startswith(expected), err
     assert "\n" not in err and not (tmp_path / "meat").exists()
 
 
 @pytest.mark.slow
 def test_lerobot_train_fine_tunes_the_upcycled_checkpoint(act_checkpoint, tmp_path):
     dataset, act_path = act_checkpoint
-    assert main([f"--act.path={act_path}", f"--output-dir={tmp_path / 'meat'}"]) == 0
+    assert main([f"--act.path={act_path}", f"--output_dir={tmp_path / 'meat'}"]) == 0
     out = tmp_path / "train"
     train = train_command(dataset, "local/tiny", out, policy=[f"--policy.path={tmp_path / 'meat'}"])
     result = subprocess.run(

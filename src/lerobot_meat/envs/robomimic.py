@@ -9,7 +9,7 @@ at 20 Hz, sparse reward. Observations use the `pixels_agent_pos` layout:
     agent_pos           (9 * arms,) per arm: eef_pos (3), eef_quat (4, x y z w), gripper_qpos (2)
     environment_state   robosuite's `object-state` (RoboMimic's `object` key), with `environment_state=True`
 
-`agent_pos` is what `lerobot-meat-convert robomimic` writes as `observation.state` (the keys of
+`agent_pos` is what `lerobot-meat-convert --format=robomimic` writes as `observation.state` (the keys of
 `tasks.ROBOMIMIC_STATE_KEYS`), and `info["is_success"]` is the task's `_check_success()`; an episode
 terminates on success.
 

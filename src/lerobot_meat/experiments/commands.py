@@ -21,7 +21,7 @@ from lerobot_meat.compat import tracking_off_flags
 from lerobot_meat.experiments.plan import Plan, Run
 from lerobot_meat.experiments.sections import OBSERVED_ENV_TYPES
 from lerobot_meat.experiments.store import RunStore
-from lerobot_meat.tasks import TASKS, kitchen_task_set
+from lerobot_meat.tasks import KITCHEN_TASK_SETS, TASKS, kitchen_task_set
 
 
 def flag_value(value: Any) -> str:
@@ -55,23 +55,31 @@ def record_command(plan: Plan, store: RunStore, task: str, heldout: bool = False
         f"--dataset.root={root}",
         f"--dataset.repo_id={repo_id}",
         f"--dataset.num_episodes={num_episodes}",
-        f"--cameras={','.join(obs.cameras) or 'none'}",
-        f"--image-height={obs.image_height}",
-        f"--image-width={obs.image_width}",
+        f"--cameras={flag_value(obs.cameras)}",
+        f"--image_height={obs.image_height}",
+        f"--image_width={obs.image_width}",
         f"--seed={seed}",
-        "--overwrite",  # only reached when no complete dataset exists; replaces a broken leftover
+        "--overwrite=true",  # only reached when no complete dataset exists; replaces a broken leftover
     ]
     if obs.environment_state:
-        cmd.append("--environment-state")
+        cmd.append("--environment_state=true")
     if dataset.episode_length is not None:
-        cmd.append(f"--episode-length={dataset.episode_length}")
+        cmd.append(f"--episode_length={dataset.episode_length}")
     if dataset.only_success:
-        cmd.append("--only-success")
+        cmd.append("--only_success=true")
     if not dataset.shadows:
-        cmd.append("--no-shadows")
+        cmd.append("--shadows=false")
     if dataset.subtasks is not None:
-        cmd.append(f"--subtasks={dataset.subtasks}")
+        cmd.append(f"--subtasks={subtasks_value(dataset.subtasks)}")
     return cmd
+
+
+def subtasks_value(subtasks: str) -> str:
+    """A plan's `dataset.subtasks` as the recorder's `--subtasks` takes it: a named set as its name, a
+    comma-separated list as a list."""
+    if subtasks.strip().lower() in KITCHEN_TASK_SETS:
+        return subtasks.strip()
+    return flag_value(list(kitchen_task_set(subtasks)))
 
 
 def convert_command(plan: Plan, store: RunStore, task: str) -> list[str]:
@@ -81,23 +89,23 @@ def convert_command(plan: Plan, store: RunStore, task: str) -> list[str]:
         sys.executable,
         "-m",
         "lerobot_meat.datasets.convert",
-        "robomimic",
-        dataset.source[task],
-        str(store.dataset_root(task)),
+        "--format=robomimic",
+        f"--source={dataset.source[task]}",
+        f"--dataset.root={store.dataset_root(task)}",
         f"--dataset.repo_id=local/{task}",
-        f"--cameras={','.join(obs.cameras) or 'none'}",
-        f"--image-height={obs.image_height}",
-        f"--image-width={obs.image_width}",
-        f"--max-episodes={dataset.num_episodes}",
-        "--overwrite",  # only reached when no complete dataset exists
-        "--no-progress",
+        f"--dataset.num_episodes={dataset.num_episodes}",
+        f"--cameras={flag_value(obs.cameras)}",
+        f"--image_height={obs.image_height}",
+        f"--image_width={obs.image_width}",
+        "--overwrite=true",  # only reached when no complete dataset exists
+        "--progress=false",
     ]
     if dataset.filter_key is not None:
-        cmd.append(f"--filter-key={dataset.filter_key}")
+        cmd.append(f"--filter_key={dataset.filter_key}")
     if dataset.num_workers:
-        cmd.append(f"--num-workers={dataset.num_workers}")
+        cmd.append(f"--num_workers={dataset.num_workers}")
     if not obs.environment_state:
-        cmd.append("--no-environment-state")
+        cmd.append("--environment_state=false")
     return cmd
 
 
@@ -125,7 +133,7 @@ def upcycle_command(plan: Plan, store: RunStore, run: Run) -> list[str]:
     return [
         str(bin_dir() / "lerobot-meat-upcycle"),
         f"--act.path={start_checkpoint(plan, store, source_run(plan, run))}",
-        f"--output-dir={store.run_dir(run) / 'upcycled'}",
+        f"--output_dir={store.run_dir(run) / 'upcycled'}",
         *(f"--policy.{key}={flag_value(value)}" for key, value in plan.models[run.model].flags.items()),
         f"--seed={run.seed}",
     ]

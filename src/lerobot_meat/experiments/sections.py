@@ -52,13 +52,15 @@ class DatasetSpec:
     seed: Int = 0  # episode i uses seed + i
     only_success: Bool = False
     shadows: Bool = True
-    # franka_kitchen: `--subtasks` (complete, partial or a comma-separated list); None: the recorder's default
+    # franka_kitchen: complete, partial or a comma-separated list (the recorder's `--subtasks`, a list
+    # passed as one); None: the recorder's default
     subtasks: Str | None = None
-    # task -> a robomimic HDF5 file, converted by `lerobot-meat-convert robomimic` (its first `num_episodes`
-    # demos of `filter_key`) instead of recording scripted demonstrations; RoboMimic tasks need one.
+    # task -> a robomimic HDF5 file, converted by `lerobot-meat-convert --format=robomimic` (its first
+    # `num_episodes` demos of `filter_key`) instead of recording scripted demonstrations; RoboMimic tasks
+    # need one.
     source: dict[str, Str] = field(default_factory=dict)
     filter_key: Str | None = None
-    num_workers: Int = 0  # threads of the conversion (`lerobot-meat-convert --num-workers`)
+    num_workers: Int = 0  # threads of the conversion (`lerobot-meat-convert --num_workers`)
 
     def __post_init__(self) -> None:
         _at_least("dataset", self, num_episodes=1, episode_length=1, seed=0, num_workers=0)

@@ -168,18 +168,18 @@ def test_the_command_finds_the_id_under_minari_root_or_takes_a_dataset_folder(tm
                                                                                capsys):  # fmt: skip
     root, _ = kitchen
     monkeypatch.delenv("MINARI_DATASETS_PATH", raising=False)
-    assert main(["minari", DATASET_ID, str(tmp_path / "a"), "--minari-root", str(root), "--max-episodes",
-                 "1", "--no-progress"]) == 0  # fmt: skip
+    assert main(["--format=minari", f"--source={DATASET_ID}", f"--dataset.root={tmp_path / 'a'}",
+                 f"--minari_root={root}", "--dataset.num_episodes=1", "--progress=false"]) == 0  # fmt: skip
     out = capsys.readouterr().out
     assert json.loads(out[: out.rindex("}") + 1])["frames"] == 8
-    assert main(["minari", str(root / DATASET_ID), str(tmp_path / "b"), "--no-progress",
-                 "--task", "open the microwave"]) == 0  # fmt: skip
+    assert main(["--format=minari", f"--source={root / DATASET_ID}", f"--dataset.root={tmp_path / 'b'}",
+                 "--progress=false", "--task=open the microwave"]) == 0  # fmt: skip
     assert load(tmp_path / "b").meta.total_episodes == 2
 
 
 def test_a_missing_dataset_gives_the_download_command(tmp_path, capsys):
-    code = main(["minari", "D4RL/kitchen/complete-v2", str(tmp_path / "out"), "--minari-root",
-                 str(tmp_path / "root"), "--no-progress"])  # fmt: skip
+    code = main(["--format=minari", "--source=D4RL/kitchen/complete-v2", f"--dataset.root={tmp_path / 'out'}",
+                 f"--minari_root={tmp_path / 'root'}", "--progress=false"])  # fmt: skip
     assert code == 2
     error = capsys.readouterr().err
     assert "minari download D4RL/kitchen/complete-v2" in error and str(tmp_path / "root") in error
@@ -254,10 +254,10 @@ def test_convert_train_and_evaluate_with_lerobots_commands(tmp_path, kitchen):
         sys.executable,
         "-m",
         "lerobot_meat.datasets.convert",
-        "minari",
-        DATASET_ID,
-        str(data),
-        "--no-progress",
+        "--format=minari",
+        f"--source={DATASET_ID}",
+        f"--dataset.root={data}",
+        "--progress=false",
     )
     run(str(bin_dir / "lerobot-train"), "--policy.type=meat", *TINY_POLICY_FLAGS,
         "--dataset.repo_id=local/data", f"--dataset.root={data}", f"--output_dir={tmp_path / 'train'}",

@@ -241,8 +241,9 @@ def test_convert_train_and_evaluate_with_lerobots_commands(tmp_path):
         return result.stdout + result.stderr
 
     data = tmp_path / "data"
-    run(sys.executable, "-m", "lerobot_meat.datasets.convert", "robomimic", str(source), str(data),
-        "--filter-key", "train", "--image-height", "32", "--image-width", "32", "--no-progress")  # fmt: skip
+    run(sys.executable, "-m", "lerobot_meat.datasets.convert", "--format=robomimic", f"--source={source}",
+        f"--dataset.root={data}", "--filter_key=train", "--image_height=32", "--image_width=32",
+        "--progress=false")  # fmt: skip
     run(str(bin_dir / "lerobot-train"), "--policy.type=meat", *TINY_POLICY_FLAGS,
         "--dataset.repo_id=local/data",
         f"--dataset.root={data}", f"--output_dir={tmp_path / 'train'}", "--steps=2", "--save_freq=2",

@@ -9,6 +9,7 @@ import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 import lerobot_meat.datasets.scripted.aloha_recorder as recorder
+from lerobot_meat.command_line import CommandError
 from lerobot_meat.datasets.scripted import cli
 from lerobot_meat.datasets.scripted.aloha import TransferCubeScript
 from lerobot_meat.datasets.scripted.aloha_recorder import RecordingConfig, record_scripted_dataset
@@ -55,8 +56,8 @@ def test_existing_root_is_refused_unless_overwrite(tmp_path):
     root.mkdir()
     with pytest.raises(FileExistsError, match="--overwrite"):
         RecordingConfig("transfer_cube", root)
-    with pytest.raises(SystemExit):
-        cli.parse_args(["--task", "transfer_cube", "--dataset.root", str(root)])
+    with pytest.raises(CommandError, match="pass --overwrite=true"):
+        cli.recording_config(cli.COMMAND.parse(["--task=transfer_cube", f"--dataset.root={root}"]))
     RecordingConfig("transfer_cube", root, overwrite=True)  # allowed: an empty folder holds nothing to lose
 
 
@@ -67,9 +68,9 @@ def test_overwrite_refuses_a_root_that_is_not_a_dataset(tmp_path, capsys):
     refused = r"home is not a LeRobotDataset \(no meta/info.json; found photos/\)"
     with pytest.raises(FileExistsError, match=refused):
         RecordingConfig("transfer_cube", root, overwrite=True)
-    with pytest.raises(SystemExit) as exit_info:
-        cli.parse_args(["--task", "transfer_cube", f"--dataset.root={root}", "--overwrite"])
-    assert exit_info.value.code == 2 and "is not a LeRobotDataset" in capsys.readouterr().err
+    assert cli.main(["--task=transfer_cube", f"--dataset.root={root}", "--overwrite=true"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("lerobot-meat-scripted: error: ") and "is not a LeRobotDataset" in err
     assert (root / "photos").is_dir()
 
 
@@ -102,10 +103,11 @@ def test_ctrl_c_on_the_command_exits_130_with_one_line_after_cleanup(tmp_path, m
         raise KeyboardInterrupt
 
     monkeypatch.setattr(recorder, "run_scripted_episode", interrupted)
-    argv = ["--task=transfer_cube", f"--dataset.root={root}", "--cameras=none", "--environment-state"]
+    argv = ["--task=transfer_cube", f"--dataset.root={root}", "--cameras=[]", "--environment_state=true"]
     assert cli.main(argv) == 130
     expected = (
-        f"lerobot-meat-scripted: interrupted; nothing was written to {root} (an existing dataset is kept)"
+        "lerobot-meat-scripted: interrupted; nothing was written to --dataset.root (an existing dataset "
+        "there is kept)"
     )
     err = capsys.readouterr().err
     assert err.splitlines()[-1] == expected and "Traceback" not in err  # after the progress bar

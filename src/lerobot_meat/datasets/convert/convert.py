@@ -71,8 +71,8 @@ def check_episodes(
             if info.cameras[camera] != first.cameras[camera] and not resized:
                 raise ConversionError(
                     f"{info.path}: camera '{camera}' frames are {info.cameras[camera]}; {first.path}'s are "
-                    f"{first.cameras[camera]} (every episode must have the same size; --image-height and "
-                    "--image-width resize all to one size)"
+                    f"{first.cameras[camera]} (every episode must have the same size; --image_height and "
+                    "--image_width resize all to one size)"
                 )
     return chosen
 

@@ -1,9 +1,9 @@
 """`minari`: D4RL's Franka Kitchen datasets in Minari's format (`D4RL/kitchen/complete-v2`, `partial-v2`,
 `mixed-v2`), state-only or with images re-rendered from the recorded states.
 
-SRC is a dataset id looked up under the local Minari root (`--minari-root`, else `MINARI_DATASETS_PATH`,
-else Minari's `~/.minari/datasets`) or the path of a dataset folder (the one holding `data/`). Minari's
-default format is one HDF5 file, `data/main_data.hdf5`:
+`--source` is a dataset id looked up under the local Minari root (`--minari_root`, else
+`MINARI_DATASETS_PATH`, else Minari's `~/.minari/datasets`) or the path of a dataset folder (the one holding
+`data/`). Minari's default format is one HDF5 file, `data/main_data.hdf5`:
 
     episode_N/observations/observation         (T+1, 59) the kitchen's observation (robot qpos 9, qvel 9,
                                                 object qpos 21, qvel 20)
@@ -169,7 +169,7 @@ def _completion_steps(episode, path: Path, tasks: tuple[str, ...]) -> dict[str, 
 
 class MinariKitchen(SourceFormat):
     name = "minari"
-    description = "Minari's D4RL/kitchen/* datasets (an id under --minari-root, or a dataset folder)"
+    description = "Minari's D4RL/kitchen/* datasets (an id under --minari_root, or a dataset folder)"
     default_fps = get_task(TASK).fps
     robot_type = "franka"
 

@@ -1,124 +1,104 @@
-"""`lerobot-meat-scripted`: record scripted ALOHA or Franka Kitchen demonstrations as a LeRobotDataset."""
+"""`lerobot-meat-scripted`: record scripted ALOHA or Franka Kitchen demonstrations as a LeRobotDataset.
 
-import argparse
+    lerobot-meat-scripted --task=transfer_cube --dataset.root=data/transfer_cube --dataset.num_episodes=50 \\
+        --cameras='[top]' --image_height=240 --image_width=320 --shadows=false
+"""
+
+from __future__ import annotations
+
 import logging
 import sys
-from pathlib import Path
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+from lerobot_meat.command_line import Command, CommandError, DatasetRecordConfig
 from lerobot_meat.datasets.scripted.aloha import SCRIPTS
 from lerobot_meat.datasets.scripted.aloha_recorder import RecordingConfig, record_scripted_dataset
 from lerobot_meat.observation import ObservationSpec
-from lerobot_meat.tasks import ALOHA_CAMERAS, KITCHEN_CAMERAS, kitchen_task_set
+from lerobot_meat.tasks import KITCHEN_TASK_SETS, kitchen_task_set
 
 if TYPE_CHECKING:
     from lerobot_meat.datasets.scripted.kitchen_recorder import KitchenRecordingConfig
 
 KITCHEN = "franka_kitchen"  # its script and recorder load the kitchen simulation only when asked for
+TASK_CHOICES = (*sorted(SCRIPTS), KITCHEN)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The command's flags, without the checks across them (`parse_args`); the docs' commands are parsed with
-    it."""
-    parser = argparse.ArgumentParser(
-        prog="lerobot-meat-scripted",
-        description="Record scripted ALOHA or Franka Kitchen demonstrations as a LeRobotDataset.",
-        epilog="exit status: 0 when the dataset is written, 2 for a bad flag or --dataset.root, 130 on "
-        "Ctrl-C (nothing is left at --dataset.root, and an existing dataset there is kept)",
-    )
-    parser.add_argument("--task", required=True, choices=[*sorted(SCRIPTS), KITCHEN])
-    # The dataset's own settings are spelled as lerobot-record spells them.
-    parser.add_argument(
-        "--dataset.root", dest="root", required=True, type=Path, help="where to write the dataset"
-    )
-    parser.add_argument("--dataset.num_episodes", dest="num_episodes", type=int, default=50)
-    default = ObservationSpec()
-    parser.add_argument(
-        "--cameras",
-        default=None,
-        help=f"comma-separated, from {','.join(ALOHA_CAMERAS)} (ALOHA, default {','.join(default.cameras)}) "
-        f"or {','.join(KITCHEN_CAMERAS)} (Kitchen, default none); or none",
-    )
-    parser.add_argument("--image-height", type=int, default=default.image_height)
-    parser.add_argument("--image-width", type=int, default=default.image_width)
-    parser.add_argument(
-        "--environment-state", action="store_true", help="also record object poses (Kitchen: always)"
-    )
-    parser.add_argument(
-        "--episode-length", type=int, default=None, help="default: the task's demonstration length"
-    )
-    parser.add_argument("--seed", type=int, default=0, help="episode i uses seed + i")
-    parser.add_argument(
-        "--only-success", action="store_true", help="keep only episodes that reach the last reward stage"
-    )
-    parser.add_argument(
-        "--overwrite", action="store_true", help="replace an existing dataset at --dataset.root"
-    )
-    parser.add_argument("--no-shadows", action="store_true", help="render without shadows (faster on CPU)")
-    parser.add_argument(
-        "--dataset.repo_id", dest="repo_id", default=None, help="dataset repo id (default: local/<root name>)"
-    )
-    parser.add_argument(
-        "--subtasks",
-        default=None,
-        help="Kitchen: complete (default; microwave, kettle, light switch, slide cabinet), partial "
-        "(microwave, kettle, bottom burner, light switch) or a comma-separated list of subtasks, in order",
-    )
-    return parser
+@dataclass
+class ScriptedDatasetConfig(DatasetRecordConfig):
+    """The LeRobotDataset to write, spelled as lerobot-record spells it."""
+
+    num_episodes: int = 50  # scripted episodes to run (with --only_success=true, fewer may be kept)
 
 
-def parse_args(argv: list[str] | None = None):
-    """The recording config of the command line: `RecordingConfig` (ALOHA) or `KitchenRecordingConfig`."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if args.subtasks is not None and args.task != KITCHEN:
-        parser.error(f"--subtasks is for --task {KITCHEN} only, got --task {args.task}")
-    text = args.cameras if args.cameras is not None else ("none" if args.task == KITCHEN else "top")
-    cameras = [] if text.strip().lower() == "none" else [c.strip() for c in text.split(",") if c]
-    observation = ObservationSpec(
-        cameras=cameras,
-        image_height=args.image_height,
-        image_width=args.image_width,
-        environment_state=args.environment_state or args.task == KITCHEN,
-        # Kitchen frames are rendered without shadows: with the model's defaults a frame costs seconds.
-        shadows=not args.no_shadows and args.task != KITCHEN,
-    )
+@dataclass
+class ScriptedConfig:
+    task: str  # an ALOHA task with a script (transfer_cube, insertion, ...) or franka_kitchen
+    dataset: ScriptedDatasetConfig = field(default_factory=ScriptedDatasetConfig)
+    # ALOHA: from top, angle, front_close (default [top]); Kitchen: from overview, left_cap, right_cap
+    # (default []); '[]' for none
+    cameras: list[str] | None = None
+    image_height: int = ObservationSpec.image_height  # rendered image height in pixels
+    image_width: int = ObservationSpec.image_width  # rendered image width in pixels
+    environment_state: bool = False  # also record object poses (Kitchen: always)
+    episode_length: int | None = None  # control steps per episode (default: the task's demonstration length)
+    seed: int = 0  # episode i uses seed + i
+    only_success: bool = False  # keep only episodes that reach the last reward stage
+    overwrite: bool = False  # replace an existing dataset at --dataset.root
+    shadows: bool = True  # render shadows; false is much faster on CPU (Kitchen: always false)
+    # Kitchen: complete (default; microwave, kettle, light switch, slide cabinet), partial (microwave,
+    # kettle, bottom burner, light switch) or the subtasks in order, e.g. '[slide cabinet,light switch]'
+    subtasks: list[str] | str | None = None
+
+    def __post_init__(self) -> None:
+        if self.task not in TASK_CHOICES:
+            raise ValueError(f"--task must be one of {list(TASK_CHOICES)}, got {self.task!r}")
+        if self.subtasks is not None and self.task != KITCHEN:
+            raise ValueError(f"--subtasks goes with --task={KITCHEN} only, got --task={self.task}")
+        if isinstance(self.subtasks, str) and self.subtasks.strip().lower() not in KITCHEN_TASK_SETS:
+            raise ValueError(
+                f"--subtasks must be one of {list(KITCHEN_TASK_SETS)} or a list of subtasks such as "
+                f"'[microwave,kettle]', got {self.subtasks!r}"
+            )
+
+    def observation(self) -> ObservationSpec:
+        kitchen = self.task == KITCHEN
+        cameras = self.cameras if self.cameras is not None else ([] if kitchen else ["top"])
+        return ObservationSpec(
+            cameras=cameras,
+            image_height=self.image_height,
+            image_width=self.image_width,
+            environment_state=self.environment_state or kitchen,
+            # Kitchen frames are rendered without shadows: with the model's defaults a frame costs seconds.
+            shadows=self.shadows and not kitchen,
+        )
+
+
+def recording_config(config: ScriptedConfig) -> RecordingConfig | KitchenRecordingConfig:
+    """The recorder's config (`RecordingConfig` for ALOHA, `KitchenRecordingConfig`); `CommandError` for
+    options the task refuses or a --dataset.root that would lose data."""
+    dataset = config.dataset
+    common = dict(
+        root=dataset.root, num_episodes=dataset.num_episodes, observation=config.observation(),
+        episode_length=config.episode_length, seed=config.seed, only_success=config.only_success,
+        overwrite=config.overwrite, repo_id=dataset.resolved_repo_id(),
+    )  # fmt: skip
     try:
-        if args.task == KITCHEN:
+        if config.task == KITCHEN:
             from lerobot_meat.datasets.scripted.kitchen_recorder import KitchenRecordingConfig  # noqa: PLC0415
 
-            return KitchenRecordingConfig(
-                root=args.root, num_episodes=args.num_episodes, observation=observation,
-                episode_length=args.episode_length, seed=args.seed, only_success=args.only_success,
-                overwrite=args.overwrite, repo_id=args.repo_id, tasks=kitchen_task_set(args.subtasks),
-            )  # fmt: skip
-        return RecordingConfig(
-            task=args.task, root=args.root, num_episodes=args.num_episodes, observation=observation,
-            episode_length=args.episode_length, seed=args.seed, only_success=args.only_success,
-            overwrite=args.overwrite, repo_id=args.repo_id,
-        )  # fmt: skip
+            subtasks = config.subtasks
+            tasks = kitchen_task_set(subtasks) if subtasks is None or isinstance(subtasks, str) else subtasks
+            return KitchenRecordingConfig(**common, tasks=tuple(tasks))
+        return RecordingConfig(task=config.task, **common)
     except (ValueError, FileExistsError) as error:
-        parser.error(str(error))
+        raise CommandError(str(error)) from error
 
 
-def main(argv: list[str] | None = None) -> int:
+def record(config: ScriptedConfig) -> None:
+    """Record the dataset `config` describes and print its summary line."""
     logging.basicConfig(level=logging.WARNING)
-    cfg = parse_args(argv)
-    try:
-        record(cfg)
-    except KeyboardInterrupt:
-        # The recorder has already removed its partial output on the way out; a traceback would add nothing.
-        print(
-            f"lerobot-meat-scripted: interrupted; nothing was written to {cfg.root} (an existing dataset is "
-            "kept)",
-            file=sys.stderr,
-        )
-        return 130
-    return 0
-
-
-def record(cfg: "RecordingConfig | KitchenRecordingConfig") -> None:
-    """Record the dataset `cfg` describes and print its summary line."""
+    cfg = recording_config(config)
     if not isinstance(cfg, RecordingConfig):
         from lerobot_meat.datasets.scripted.kitchen_recorder import record_kitchen_dataset  # noqa: PLC0415
 
@@ -134,6 +114,22 @@ def record(cfg: "RecordingConfig | KitchenRecordingConfig") -> None:
         f"{summary['task']}: {summary['n_success']}/{summary['n_episodes']} scripted episodes reached the "
         f"last reward stage ({summary['success_rate']:.0%}); {summary['n_saved']} saved to {cfg.root}"
     )
+
+
+COMMAND = Command(
+    prog="lerobot-meat-scripted",
+    config_class=ScriptedConfig,
+    run=record,
+    description="Record scripted ALOHA or Franka Kitchen demonstrations as a LeRobotDataset.",
+    exit_status="exit status: 0 when the dataset is written, 2 for a bad flag or --dataset.root (one line), "
+    "130 on Ctrl-C (nothing is left at --dataset.root, and an existing dataset there is kept)",
+    # The recorder has already removed its partial output on the way out; a traceback would add nothing.
+    interrupted="interrupted; nothing was written to --dataset.root (an existing dataset there is kept)",
+)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return COMMAND.main(argv)
 
 
 if __name__ == "__main__":
