@@ -86,8 +86,8 @@ log "the wheel's commands: record 1 scripted episode, then lerobot-train MEAT fo
 BIN=$WORK/venv/bin
 export HF_HUB_OFFLINE=1 MUJOCO_GL=${MUJOCO_GL:-egl}
 read -ra TRACKING_OFF <<<"$("$BIN/python" -c 'from lerobot_meat.compat import tracking_off_flags; print(*tracking_off_flags())')"
-"$BIN/lerobot-meat-scripted" --task transfer_cube --dataset.num_episodes 1 --dataset.root "$WORK/data" \
-    --cameras none --environment-state >"$WORK/record.log" 2>&1 || { tail -30 "$WORK/record.log"; exit 1; }
+"$BIN/lerobot-meat-scripted" --task=transfer_cube --dataset.num_episodes=1 --dataset.root="$WORK/data" \
+    --cameras='[]' --environment_state=true >"$WORK/record.log" 2>&1 || { tail -30 "$WORK/record.log"; exit 1; }
 "$BIN/python" -m lerobot.scripts.lerobot_train --policy.type=meat --dataset.repo_id=local/smoke \
     --dataset.root="$WORK/data" --policy.dim_model=32 --policy.n_heads=2 --policy.dim_feedforward=64 \
     --policy.n_encoder_layers=1 --policy.n_decoder_layers=1 --policy.n_vae_encoder_layers=1 \

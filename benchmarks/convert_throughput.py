@@ -1,5 +1,5 @@
-"""Frames per second of `lerobot-meat-convert aloha-hdf5`, without and with a camera, plain and JPEG, and
-with read-ahead workers. Synthetic episodes (smooth 480x640 images with a little noise) written by the
+"""Frames per second of `lerobot-meat-convert --format=aloha-hdf5`, without and with a camera, plain and JPEG,
+and with read-ahead workers. Synthetic episodes (smooth 480x640 images with a little noise) written by the
 format's own writer into a temporary folder:
 
     HF_HUB_OFFLINE=1 .venv/bin/python benchmarks/convert_throughput.py --episodes 5 --length 200

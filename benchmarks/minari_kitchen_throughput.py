@@ -1,6 +1,6 @@
-"""Frames per second of `lerobot-meat-convert minari` on a D4RL-style Kitchen dataset: state-only, and with
-one camera re-rendered at 96x128 and at 480x640. The dataset (random actions replayed in gymnasium-robotics'
-FrankaKitchen-v1, stored with Minari) is written into a temporary Minari root:
+"""Frames per second of `lerobot-meat-convert --format=minari` on a D4RL-style Kitchen dataset: state-only,
+and with one camera re-rendered at 96x128 and at 480x640. The dataset (random actions replayed in
+gymnasium-robotics' FrankaKitchen-v1, stored with Minari) is written into a temporary Minari root:
 
     MUJOCO_GL=egl HF_HUB_OFFLINE=1 .venv/bin/python benchmarks/minari_kitchen_throughput.py \
         --episodes 4 --length 280 --camera-episodes 1

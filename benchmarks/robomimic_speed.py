@@ -1,5 +1,6 @@
-"""Step and reset times of the robomimic env, and frames per second of `lerobot-meat-convert robomimic`
-re-rendering a states-only file (one random-action demo per task, recorded here):
+"""Step and reset times of the robomimic env, and frames per second of
+`lerobot-meat-convert --format=robomimic` re-rendering a states-only file (one random-action demo per task,
+recorded here):
 
     MUJOCO_GL=egl HF_HUB_OFFLINE=1 .venv/bin/python benchmarks/robomimic_speed.py --steps 10 --length 20
 """

@@ -15,8 +15,8 @@ EVAL_EPISODES=${EVAL_EPISODES:-20}
 export HF_HUB_OFFLINE=1 MUJOCO_GL=${MUJOCO_GL:-egl}
 
 echo "== 1/4 recording $EPISODES scripted Transfer Cube episodes"
-"$BIN/lerobot-meat-scripted" --task transfer_cube --dataset.num_episodes "$EPISODES" --dataset.root "$OUT/data" \
-    --cameras none --environment-state --overwrite
+"$BIN/lerobot-meat-scripted" --task=transfer_cube --dataset.num_episodes="$EPISODES" \
+    --dataset.root="$OUT/data" --cameras='[]' --environment_state=true --overwrite=true
 
 echo "== 2/4 training MEAT for $STEPS steps with lerobot-train"
 rm -rf "$OUT/train"

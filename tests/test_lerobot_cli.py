@@ -194,9 +194,9 @@ def test_lerobot_eval_on_aloha_fast_and_stage_table(trained_run, tmp_path):
 
 def test_lerobot_train_on_a_recorded_scripted_dataset(tmp_path):
     root = tmp_path / "scripted"
-    log = run([str(BIN / "lerobot-meat-scripted"), "--task", "transfer_cube", "--dataset.num_episodes", "2",
-               "--dataset.root", str(root), "--cameras", "none", "--environment-state",
-               "--episode-length", "60"], cwd=tmp_path)  # fmt: skip
+    log = run([str(BIN / "lerobot-meat-scripted"), "--task=transfer_cube", "--dataset.num_episodes=2",
+               f"--dataset.root={root}", "--cameras=[]", "--environment_state=true",
+               "--episode_length=60"], cwd=tmp_path)  # fmt: skip
     assert "saved to" in log and (root / "scripted_summary.json").is_file()
     flags = ["--policy.type=meat", *TINY_POLICY_FLAGS]
     out = tmp_path / "train"

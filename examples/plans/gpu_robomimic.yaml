@@ -1,8 +1,8 @@
 # GPU-scale plan for the paper's Table 2: RoboMimic Tool Hang and Transport, proficient-human demos; NOT run yet.
 #   .venv/bin/python -m lerobot_meat.experiments run --plan=examples/plans/gpu_robomimic.yaml
 # Needs the `robomimic` extra and robomimic's v1.5 ph low-dim files (docs/robomimic.md says how to get them);
-# the dataset stage converts them (lerobot-meat-convert robomimic), re-rendering agentview at 480x640 from
-# the states. Observation: one 480x640 agentview camera + the per-arm end-effector state, as the paper's
+# the dataset stage converts them (lerobot-meat-convert --format=robomimic), re-rendering agentview at 480x640
+# from the states. Observation: one 480x640 agentview camera + the per-arm end-effector state, as the paper's
 # Table 2 ("agent view 480x640"); no object state. ResNet18 with ImageNet weights (the default, so the
 # torchvision weights must be cached or reachable), dims of Table 11 as in gpu_paper.yaml.
 # Training (Table 9): batch 32, lr 3e-5, 150 demos, 4000 epochs, chunk 20 (Tool Hang) / 100 (Transport),

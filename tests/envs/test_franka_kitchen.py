@@ -125,8 +125,8 @@ def test_lerobot_eval_evaluates_a_meat_checkpoint_with_p1_to_p4(tmp_path):
         return result.stdout + result.stderr
 
     data = tmp_path / "kitchen"
-    run(f"{BIN}/lerobot-meat-scripted", "--task", "franka_kitchen", "--dataset.root", str(data),
-        "--dataset.num_episodes", "1", "--episode-length", "40")  # fmt: skip
+    run(f"{BIN}/lerobot-meat-scripted", "--task=franka_kitchen", f"--dataset.root={data}",
+        "--dataset.num_episodes=1", "--episode_length=40")  # fmt: skip
     train = tmp_path / "train"
     run(f"{BIN}/lerobot-train", "--policy.type=meat", *TINY_POLICY_FLAGS, "--dataset.repo_id=local/kitchen",
         f"--dataset.root={data}", f"--output_dir={train}", "--steps=2", "--save_freq=2", "--batch_size=2",

@@ -83,7 +83,8 @@ def subtasks_value(subtasks: str) -> str:
 
 
 def convert_command(plan: Plan, store: RunStore, task: str) -> list[str]:
-    """`lerobot-meat-convert robomimic` of the task's `dataset.source` file, as the plan observes it."""
+    """`lerobot-meat-convert --format=robomimic` of the task's `dataset.source` file, as the plan observes
+    it."""
     dataset, obs = plan.dataset, plan.observation
     cmd = [
         sys.executable,
