@@ -52,6 +52,7 @@ class TaskIdentity:
     first_frame_accuracy: dict[str, float]
     per_task_recall: dict[str, dict[str, float]]  # classifier -> task -> share of its test frames named right
     confusions: list[tuple[str, str, float]]  # (true, predicted, share of the true task's frames), k-NN
+    first_frame_confusions: list[tuple[str, str, float]]  # the same over first frames only
     seconds: float
 
 
@@ -110,15 +111,19 @@ def measure(config: TaskIdentityConfig) -> TaskIdentity:
             task: float((predicted[y_test == i] == i).mean()) for i, task in enumerate(config.tasks)
         }
     knn = predictions["1-nearest neighbour"]
-    confusions = []
-    for i, true in enumerate(config.tasks):
-        for j, other in enumerate(config.tasks):
-            share = float((knn[y_test == i] == j).mean())
-            if i != j and share >= 0.01:
-                confusions.append((true, other, share))
-    confusions.sort(key=lambda c: -c[2])
+
+    def confusions(among: np.ndarray) -> list[tuple[str, str, float]]:
+        found = []
+        for i, true in enumerate(config.tasks):
+            for j, other in enumerate(config.tasks):
+                share = float((knn[among & (y_test == i)] == j).mean())
+                if i != j and share >= 0.01:
+                    found.append((true, other, share))
+        return sorted(found, key=lambda c: -c[2])
+
     return TaskIdentity(list(config.tasks), len(x_fit), len(x_test), accuracy, first_accuracy, recall,
-                        confusions, time.perf_counter() - start)  # fmt: skip
+                        confusions(np.ones_like(first)), confusions(first),
+                        time.perf_counter() - start)  # fmt: skip
 
 
 def to_markdown(result: TaskIdentity) -> str:
@@ -135,10 +140,16 @@ def to_markdown(result: TaskIdentity) -> str:
         ["task", *names],
         [[task, *(pct(result.per_task_recall[n][task]) for n in names)] for task in result.tasks],
     )
-    confused = markdown_table(
-        ["true task", "taken for (1-nearest neighbour)", "share of its frames"],
-        [[true, other, pct(share)] for true, other, share in result.confusions[:10]],
+    every = {(true, other): share for true, other, share in result.confusions}
+    first = {(true, other): share for true, other, share in result.first_frame_confusions}
+    pairs = sorted(
+        every.keys() | first.keys(), key=lambda pair: (-every.get(pair, 0.0), -first.get(pair, 0.0))
     )
+    confused = markdown_table(
+        ["true task", "taken for (1-nearest neighbour)", "share of its frames", "of its first frames"],
+        [[true, other, pct(every.get((true, other), 0.0)), pct(first.get((true, other), 0.0))]
+         for true, other in pairs],
+    )  # fmt: skip
     return f"{overall}\n{by_task}\n{confused}"
 
 
