@@ -6,23 +6,23 @@ interleaved eager / compiled in every repetition, after untimed warm-up calls (t
 
 - `predict_action_chunk` at batch 1 (a whole chunk: what plain chunking pays once per `chunk_size` steps);
 - `select_action` with temporal ensembling (a query every step, as the paper deploys), per step;
-- a training step at `--batch-size`: forward + backward + fused AdamW step + `zero_grad`.
+- a training step at `--batch_size`: forward + backward + fused AdamW step + `zero_grad`.
 
 The transformer has the paper's dims (bench defaults); the camera size is a flag, since training at 480x640
 with batch 8 is slow on a CPU. Medians over the repetitions, ratios compiled / eager and MEAT / dense ACT.
 
-    python benchmarks/compiled_vs_eager.py --threads 1 --repetitions 5 --output /tmp/compiled_vs_eager.json
-    python benchmarks/compiled_vs_eager.py --models meat --meat-dispatch sorted   # the compiled MEAT sorted
-    python benchmarks/compiled_vs_eager.py --quick      # tiny dims: checks the script, numbers meaningless
+    python benchmarks/compiled_vs_eager.py --threads=1 --repetitions=5 --output_dir=/tmp/compiled_vs_eager
+    python benchmarks/compiled_vs_eager.py --models='[meat]' --meat_dispatch=sorted  # compiled MEAT, sorted
+    python benchmarks/compiled_vs_eager.py --quick=true   # tiny dims: checks the script, numbers meaningless
 """
 
-import argparse
 import copy
 import json
 import platform
 import statistics
+import sys
 import time
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -30,10 +30,35 @@ from torch._dynamo.utils import counters as dynamo_counters
 
 from lerobot_meat.bench.models import build_policy, make_inputs, make_optimizer
 from lerobot_meat.bench.settings import BenchmarkSettings, quick_settings
+from lerobot_meat.command_line import Command
 from lerobot_meat.moe import DISPATCHES
 
 MODELS = ("meat", "act", "dense_act")
 FIGURES = ("chunk_ms", "select_action_ms", "train_step_ms")
+OUTPUT_FILE = "compiled_vs_eager.json"
+
+
+@dataclass
+class CompiledVsEagerConfig:
+    models: list[str] = field(default_factory=lambda: list(MODELS))  # of meat, act, dense_act
+    repetitions: int = 5  # timed repetitions per figure
+    select_steps: int = 4  # select_action steps per repetition
+    batch_size: int = 8  # training step batch
+    image_height: int = 96  # of the camera image (ignored with --quick=true)
+    image_width: int = 128  # of the camera image (ignored with --quick=true)
+    threads: int | None = None  # torch.set_num_threads (default: PyTorch's)
+    meat_dispatch: str = "auto"  # the compiled MEAT's dispatch: auto, or one of moe.DISPATCHES
+    quick: bool = False  # tiny dims: checks the script only
+    output_dir: Path | None = None  # also write the medians and samples here, as compiled_vs_eager.json
+
+    def __post_init__(self) -> None:
+        if not self.models or set(self.models) - set(MODELS):
+            raise ValueError(f"--models must be a non-empty subset of {list(MODELS)}, got {self.models}")
+        dispatches = ["auto", *DISPATCHES]
+        if self.meat_dispatch not in dispatches:
+            raise ValueError(f"--meat_dispatch must be one of {dispatches}, got {self.meat_dispatch!r}")
+        if self.repetitions < 1 or self.select_steps < 1 or self.batch_size < 1:
+            raise ValueError("--repetitions, --select_steps and --batch_size must be >= 1")
 
 
 def timed_ms(fn) -> float:
@@ -149,39 +174,24 @@ def markdown(results: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--models", nargs="+", default=list(MODELS), choices=MODELS)
-    parser.add_argument("--repetitions", type=int, default=5)
-    parser.add_argument("--select-steps", type=int, default=4, help="select_action steps per repetition")
-    parser.add_argument("--batch-size", type=int, default=8, help="training step batch")
-    parser.add_argument("--image-height", type=int, default=96)
-    parser.add_argument("--image-width", type=int, default=128)
-    parser.add_argument("--threads", type=int, default=None)
-    parser.add_argument(
-        "--meat-dispatch", default="auto", choices=["auto", *DISPATCHES], help="the compiled MEAT's dispatch"
-    )
-    parser.add_argument("--quick", action="store_true", help="tiny dims: checks the script only")
-    parser.add_argument("--output", type=Path, default=None, help="also write the medians and samples here")
-    args = parser.parse_args()
-    if args.threads is not None:
-        torch.set_num_threads(args.threads)
-    base = quick_settings() if args.quick else BenchmarkSettings()
+def compare(config: CompiledVsEagerConfig) -> None:
+    if config.threads is not None:
+        torch.set_num_threads(config.threads)
+    base = quick_settings() if config.quick else BenchmarkSettings()
     settings = replace(
         base,
-        batch_size=args.batch_size,
-        image_size=base.image_size if args.quick else (args.image_height, args.image_width),
-        threads=args.threads,
+        batch_size=config.batch_size,
+        image_size=base.image_size if config.quick else (config.image_height, config.image_width),
+        threads=config.threads,
     )
     results = {}
-    for model in args.models:
+    for model in config.models:
         print(f"{model}: building, compiling and timing ...", flush=True)
-        results[model] = measure(model, settings, args.repetitions, args.select_steps, args.meat_dispatch)
+        steps = config.select_steps
+        results[model] = measure(model, settings, config.repetitions, steps, config.meat_dispatch)
     table = markdown(results)
     print(table)
-    if args.output is not None:
+    if config.output_dir is not None:
         record = {
             "settings": {
                 "image_size": settings.image_size,
@@ -190,10 +200,10 @@ def main() -> None:
                 "transformer_dims": settings.transformer_dims,
                 "moe": settings.moe,
                 "threads": torch.get_num_threads(),
-                "repetitions": args.repetitions,
-                "select_steps": args.select_steps,
-                "quick": args.quick,
-                "meat_dispatch": args.meat_dispatch,
+                "repetitions": config.repetitions,
+                "select_steps": config.select_steps,
+                "quick": config.quick,
+                "meat_dispatch": config.meat_dispatch,
             },
             "environment": {
                 "torch": torch.__version__,
@@ -203,8 +213,17 @@ def main() -> None:
             "results": results,
             "markdown": table,
         }
-        args.output.write_text(json.dumps(record, indent=2))
+        Path(config.output_dir).mkdir(parents=True, exist_ok=True)
+        (Path(config.output_dir) / OUTPUT_FILE).write_text(json.dumps(record, indent=2))
 
+
+COMMAND = Command(
+    prog="benchmarks/compiled_vs_eager.py",
+    config_class=CompiledVsEagerConfig,
+    run=compare,
+    description=__doc__.split("\n")[0],
+    interrupted="interrupted; nothing was written",
+)
 
 if __name__ == "__main__":
-    main()
+    sys.exit(COMMAND.main())

@@ -5,18 +5,18 @@
 #
 # OUT_DIR defaults to $OUT if set, else ./bench_gpu. Two calls of the same command, so that a run cut off by a
 # time limit still leaves the first one's files:
-#   1. the MoE layer micro-benchmark (seconds on a GPU) -> OUT_DIR/benchmark_cuda_layer.{json,md};
-#   2. all four policies -> OUT_DIR/benchmark_cuda_policies.{json,md}.
+#   1. the MoE layer micro-benchmark (seconds on a GPU) -> OUT_DIR/cuda_layer/benchmark.{json,md};
+#   2. all four policies -> OUT_DIR/cuda_policies/benchmark.{json,md}.
 # Both include torch.profiler op tables. The GPU's name and driver go to OUT_DIR/gpu.txt and the console log
 # to OUT_DIR/log.txt. Extra flags are appended to both calls, so they override the ones below (e.g.
-# `--batch-size 8`; not --layer / --no-layer). Needs the project installed (`pip install -e .`; on a machine
+# `--batch_size=8`; not --policies / --layer). Needs the project installed (`pip install -e .`; on a machine
 # that has only torch, benchmarks/gpu/run_on_device.sh installs carried wheels and calls this script); nothing is
 # downloaded (random weights, no ImageNet backbone, HF_HUB_OFFLINE=1). DEVICE=cpu runs the same commands on
-# the CPU (with --quick: a smoke test of this script).
+# the CPU (with --quick=true: a smoke test of this script).
 #
 # Batch 32 is the paper's training batch for the transformer models (Table 9). fp32, as LeRobot trains ACT by
 # default (use_amp=False), with the TF32 matmuls and cudnn.benchmark that lerobot-train and lerobot-eval turn
-# on for CUDA (recorded in the JSON; add --no-lerobot-cuda-flags for PyTorch's defaults, full-fp32 matmuls).
+# on for CUDA (recorded in the JSON; add --lerobot_cuda_flags=false for PyTorch's defaults, full-fp32 matmuls).
 set -euo pipefail
 
 OUT_DIR="${1:-${OUT:-bench_gpu}}"
@@ -30,21 +30,20 @@ if command -v nvidia-smi >/dev/null; then
     nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv >"$OUT_DIR/gpu.txt" 2>&1 || true
 fi
 
-bench() {  # bench NAME FLAGS...: one lerobot-meat-bench call, writing OUT_DIR/benchmark_<device>_NAME.{json,md}
+bench() {  # bench NAME FLAGS...: one lerobot-meat-bench call, writing OUT_DIR/<device>_NAME/benchmark.{json,md}
     local name="$1"
     shift
     "$PYTHON" -m lerobot_meat.bench \
-        --device "$DEVICE" \
-        --batch-size 32 \
-        --profile \
-        --no-progress \
-        --output "$OUT_DIR/benchmark_${DEVICE}_$name.json" \
-        --markdown "$OUT_DIR/benchmark_${DEVICE}_$name.md" \
+        --device="$DEVICE" \
+        --batch_size=32 \
+        --profile=true \
+        --progress=false \
+        --output_dir="$OUT_DIR/${DEVICE}_$name" \
         "$@" 2>&1 | tee -a "$OUT_DIR/log.txt"
 }
 
 : >"$OUT_DIR/log.txt"
 status=0  # a failed layer call does not stop the policy call; the script's exit status reports either
-bench layer --layer --layer-batches 1 8 32 --layer-repetitions 50 "$@" || status=$?
-bench policies --no-layer --repetitions 20 --warmup 3 --act-select-steps 20 "$@" || status=$?
+bench layer --policies=false --layer_batches='[1,8,32]' --layer_repetitions=50 "$@" || status=$?
+bench policies --layer=false --repetitions=20 --warmup=3 --act_select_steps=20 "$@" || status=$?
 exit "$status"

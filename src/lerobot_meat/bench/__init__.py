@@ -16,7 +16,7 @@ Models (all with the same cameras, state and action sizes):
                imported only when benchmarked (LeRobot 0.6+: `pip install "lerobot[diffusion]"`).
 
 Modules:
-    settings   BenchmarkSettings, quick_settings, the paper's and the --quick dims.
+    settings   BenchmarkSettings, quick_settings, the paper's and the --quick=true dims.
     records    the typed results (TimingSummary, MemoryFigures, ModelResult, PairRatios, PairIntervals,
                LayerCase, LayerResults, Environment, TargetVerdict, BenchmarkRun) and their JSON layout.
     measure    timing, host page faults, peak memory, the interleaving order.
@@ -28,7 +28,7 @@ Modules:
     layer      benchmark_moe_layer: the MoE layer micro-benchmark.
     run        run_benchmark: the environment record, the CUDA backend flags, the parts asked for.
     report     Markdown tables and verdicts against performance targets given as parameters.
-    cli        the argparse command line (`main`), where the project's target thresholds are set.
+    cli        the command line (`BenchConfig`, `COMMAND`), where the project's target thresholds are set.
 """
 
 from lerobot_meat.bench.records import (

@@ -40,7 +40,7 @@ def diffusion_classes() -> tuple[type, type]:
             f"benchmarking the diffusion model needs LeRobot's Diffusion Policy, which does not import here "
             f'({error}). Install this package\'s `bench` extra (pip install -e ".[bench]" in a checkout), '
             f"which is LeRobot's diffusion extra ({DIFFUSION_INSTALL}), or leave the model out with "
-            "--models meat act dense_act."
+            "--models='[meat,act,dense_act]'."
         ) from error
     return DiffusionConfig, DiffusionPolicy
 

@@ -1,4 +1,4 @@
-"""What the benchmark runs and how: `BenchmarkSettings`, the paper's dims and the tiny `--quick` dims."""
+"""What the benchmark runs and how: `BenchmarkSettings`, the paper's dims and the tiny `--quick=true` dims."""
 
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ PAPER_TRANSFORMER_DIMS: dict[str, Any] = {
 PAPER_MOE: dict[str, Any] = {
     name: _MEAT_DEFAULTS[name].default for name in ("n_experts", "top_k", "n_shared_experts")
 }
-# --quick: tiny dims so the whole benchmark runs in seconds (smoke tests, not figures).
+# --quick=true: tiny dims so the whole benchmark runs in seconds (smoke tests, not figures).
 QUICK_TRANSFORMER_DIMS: dict[str, Any] = dict(
     dim_model=32,
     n_heads=2,
@@ -39,6 +39,7 @@ QUICK_TRANSFORMER_DIMS: dict[str, Any] = dict(
     n_vae_encoder_layers=1,
     latent_dim=8,
 )
+QUICK_IMAGE_SIZE = (32, 32)
 QUICK_DIFFUSION: dict[str, Any] = dict(
     down_dims=(16, 32), diffusion_step_embed_dim=16, spatial_softmax_num_keypoints=8, num_inference_steps=3
 )
@@ -69,7 +70,7 @@ class BenchmarkSettings:
             on CPU is the for-loop one; fused is what one would use for speed on both CPU and CUDA).
         threads: torch.set_num_threads value; None keeps PyTorch's default.
         models: which of MODEL_NAMES to run.
-        transformer_dims / moe / diffusion_overrides: model dims (paper values unless --quick).
+        transformer_dims / moe / diffusion_overrides: model dims (paper values unless --quick=true).
         layer_dims: (dim_model, dim_feedforward) of the layer micro-benchmark.
         run_policies / run_layer: which parts to run.
         quick: tiny dims (recorded in the output so nobody mistakes smoke numbers for figures).
@@ -117,16 +118,20 @@ class BenchmarkSettings:
         self._check_device()
         unknown = [name for name in self.models if name not in MODEL_NAMES]
         if unknown or not self.models:
-            raise ValueError(f"models must be a non-empty subset of {MODEL_NAMES}, got {list(self.models)}")
+            raise ValueError(
+                f"--models must be a non-empty subset of {list(MODEL_NAMES)}, got {list(self.models)}"
+            )
         if self.optimizer not in OPTIMIZERS:
-            raise ValueError(f"optimizer must be fused, foreach or for-loop, got {self.optimizer!r}")
+            raise ValueError(f"--optimizer must be fused, foreach or for-loop, got {self.optimizer!r}")
         if self.repetitions < 1 or self.layer_repetitions < 1 or self.batch_size < 1 or self.warmup < 0:
-            raise ValueError("repetitions, layer_repetitions and batch_size must be >= 1, warmup >= 0")
+            raise ValueError(
+                "--repetitions, --layer_repetitions and --batch_size must be >= 1, --warmup >= 0"
+            )
 
     def _check_device(self) -> None:
         # Fail here, not minutes later inside model construction (LeRobot's configs would even fall back to
         # the CPU with a warning, and the timings would silently be CPU timings).
-        allowed = f"device must be cpu, cuda or cuda:N, got {self.device!r}"
+        allowed = f"--device must be cpu, cuda or cuda:N, got {self.device!r}"
         try:
             device = torch.device(self.device)
         except RuntimeError as error:
@@ -135,10 +140,10 @@ class BenchmarkSettings:
             raise ValueError(allowed)
         if device.type == "cuda":
             if not torch.cuda.is_available():
-                raise ValueError(f"device {self.device!r}: CUDA is not available here; use --device cpu")
+                raise ValueError(f"--device {self.device!r}: CUDA is not available here; use --device=cpu")
             if device.index is not None and device.index >= torch.cuda.device_count():
                 raise ValueError(
-                    f"device {self.device!r}: there are only {torch.cuda.device_count()} CUDA device(s)"
+                    f"--device {self.device!r}: there are only {torch.cuda.device_count()} CUDA device(s)"
                 )
 
     @property
@@ -153,7 +158,7 @@ class BenchmarkSettings:
 def quick_settings(**overrides: Any) -> BenchmarkSettings:
     """Tiny dims, few repetitions: exercises every code path in seconds. Numbers are meaningless."""
     values: dict[str, Any] = dict(
-        image_size=(32, 32),
+        image_size=QUICK_IMAGE_SIZE,
         chunk_size=10,
         batch_size=2,
         repetitions=2,
