@@ -126,15 +126,9 @@ def test_lerobot_trains_on_two_tasks_and_evaluates_each(tmp_path):
         assert result.returncode == 0, f"{' '.join(cmd)} failed:\n{(result.stdout + result.stderr)[-4000:]}"
         return result.stdout + result.stderr
 
-    from lerobot_meat.datasets.scripted.metaworld_recorder import (
-        MetaworldRecordingConfig,
-        record_metaworld_dataset,
-    )
-
     data = tmp_path / "metaworld"
-    record_metaworld_dataset(
-        MetaworldRecordingConfig(("metaworld_reach", "metaworld_push"), data, num_episodes=1, task_code=True)
-    )
+    run(f"{BIN}/lerobot-meat-scripted", "--tasks=[metaworld_reach,metaworld_push]", "--task_code=true",
+        f"--dataset.root={data}", "--dataset.num_episodes=1")  # fmt: skip
     train = tmp_path / "train"
     run(f"{BIN}/lerobot-train", "--policy.type=meat", *TINY_POLICY_FLAGS, "--dataset.repo_id=local/metaworld",
         f"--dataset.root={data}", f"--output_dir={train}", "--steps=2", "--save_freq=2", "--batch_size=2",

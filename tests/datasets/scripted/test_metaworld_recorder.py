@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+from lerobot_meat.datasets.scripted.cli import main
 from lerobot_meat.datasets.scripted.metaworld_recorder import (
     MetaworldRecordingConfig,
     metaworld_tasks,
@@ -50,3 +51,30 @@ def test_bad_tasks_are_refused_and_nothing_is_written(tmp_path):
         MetaworldRecordingConfig(("metaworld_reach", "metaworld_reach"), root)
     assert not root.exists() and not root.with_name("bad.partial").exists()
     assert metaworld_tasks()[:2] == ["metaworld_reach", "metaworld_push"]
+
+
+def test_the_command_records_metaworld_tasks(tmp_path, capsys):
+    root = tmp_path / "cli"
+    flags = [
+        "--tasks=[metaworld_push,metaworld_window_open]",
+        f"--dataset.root={root}",
+        "--dataset.num_episodes=1",
+    ]
+    assert main(flags) == 0
+    assert "metaworld_push 1/" in capsys.readouterr().out
+    dataset = LeRobotDataset("local/cli", root=root)
+    assert dataset.num_episodes == 2 and dataset[0]["observation.environment_state"].shape == (35,)
+
+
+@pytest.mark.parametrize(
+    ("flags", "refused"),
+    [
+        (["--task=transfer_cube", "--tasks=[metaworld_reach]"], "not both or neither"),
+        (["--tasks=[metaworld_reach,insertion]"], "--tasks must be MetaWorld tasks"),
+        (["--task=insertion", "--task_code=true"], "--task_code goes with MetaWorld tasks only"),
+    ],
+    ids=["both", "not-metaworld", "code"],
+)
+def test_the_command_refuses_bad_task_flags(flags, refused, tmp_path, capsys):
+    assert main([*flags, f"--dataset.root={tmp_path / 'd'}"]) == 2
+    assert refused in capsys.readouterr().err and not (tmp_path / "d").exists()

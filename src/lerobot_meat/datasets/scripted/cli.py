@@ -1,7 +1,9 @@
-"""`lerobot-meat-scripted`: record scripted ALOHA or Franka Kitchen demonstrations as a LeRobotDataset.
+"""`lerobot-meat-scripted`: scripted ALOHA, Franka Kitchen or MetaWorld demonstrations as a LeRobotDataset.
 
     lerobot-meat-scripted --task=transfer_cube --dataset.root=data/transfer_cube --dataset.num_episodes=50 \\
         --cameras='[top]' --image_height=240 --image_width=320 --shadows=false
+    lerobot-meat-scripted --tasks='[metaworld_reach,metaworld_push]' --task_code=true \\
+        --dataset.root=data/mt2 --dataset.num_episodes=50
 """
 
 from __future__ import annotations
@@ -15,25 +17,30 @@ from lerobot_meat.command_line import Command, CommandError, DatasetRecordConfig
 from lerobot_meat.datasets.scripted.aloha import SCRIPTS
 from lerobot_meat.datasets.scripted.aloha_recorder import RecordingConfig, record_scripted_dataset
 from lerobot_meat.observation import ObservationSpec
-from lerobot_meat.tasks import KITCHEN_TASK_SETS, kitchen_task_set
+from lerobot_meat.tasks import KITCHEN_TASK_SETS, METAWORLD_TASKS, kitchen_task_set, metaworld_task_name
 
 if TYPE_CHECKING:
     from lerobot_meat.datasets.scripted.kitchen_recorder import KitchenRecordingConfig
+    from lerobot_meat.datasets.scripted.metaworld_recorder import MetaworldRecordingConfig
 
 KITCHEN = "franka_kitchen"  # its script and recorder load the kitchen simulation only when asked for
-TASK_CHOICES = (*sorted(SCRIPTS), KITCHEN)
+METAWORLD = tuple(metaworld_task_name(name) for name in METAWORLD_TASKS)  # MetaWorld's experts, likewise
+TASK_CHOICES = (*sorted(SCRIPTS), KITCHEN, *METAWORLD)
 
 
 @dataclass
 class ScriptedDatasetConfig(DatasetRecordConfig):
     """The LeRobotDataset to write, spelled as lerobot-record spells it."""
 
-    num_episodes: int = 50  # scripted episodes to run (with --only_success=true, fewer may be kept)
+    num_episodes: int = 50  # scripted episodes to run (with --only_success=true, fewer may be kept);
+    # MetaWorld: successful episodes per task
 
 
 @dataclass
 class ScriptedConfig:
-    task: str  # an ALOHA task with a script (transfer_cube, insertion, ...) or franka_kitchen
+    task: str | None = None  # an ALOHA task with a script (transfer_cube, ...), franka_kitchen or metaworld_*
+    tasks: list[str] | None = None  # MetaWorld: several tasks in one dataset, instead of --task
+    task_code: bool = False  # MetaWorld: append the task's one-hot code to the environment state
     dataset: ScriptedDatasetConfig = field(default_factory=ScriptedDatasetConfig)
     # ALOHA: from top, angle, front_close (default [top]); Kitchen: from overview, left_cap, right_cap
     # (default []); '[]' for none
@@ -51,8 +58,18 @@ class ScriptedConfig:
     subtasks: list[str] | str | None = None
 
     def __post_init__(self) -> None:
-        if self.task not in TASK_CHOICES:
+        if (self.task is None) == (self.tasks is None):
+            raise ValueError(
+                "give --task (one task) or --tasks (several MetaWorld tasks), not both or neither"
+            )
+        if self.tasks is not None:
+            unknown = [task for task in self.tasks if task not in METAWORLD]
+            if unknown or not self.tasks:
+                raise ValueError(f"--tasks must be MetaWorld tasks from {list(METAWORLD)}, got {self.tasks}")
+        elif self.task not in TASK_CHOICES:
             raise ValueError(f"--task must be one of {list(TASK_CHOICES)}, got {self.task!r}")
+        if self.task_code and not self.metaworld:
+            raise ValueError(f"--task_code goes with MetaWorld tasks only, got --task={self.task}")
         if self.subtasks is not None and self.task != KITCHEN:
             raise ValueError(f"--subtasks goes with --task={KITCHEN} only, got --task={self.task}")
         if isinstance(self.subtasks, str) and self.subtasks.strip().lower() not in KITCHEN_TASK_SETS:
@@ -61,8 +78,12 @@ class ScriptedConfig:
                 f"'[microwave,kettle]', got {self.subtasks!r}"
             )
 
+    @property
+    def metaworld(self) -> bool:
+        return self.tasks is not None or self.task in METAWORLD
+
     def observation(self) -> ObservationSpec:
-        kitchen = self.task == KITCHEN
+        kitchen = self.task == KITCHEN or self.metaworld  # state-only by default
         cameras = self.cameras if self.cameras is not None else ([] if kitchen else ["top"])
         return ObservationSpec(
             cameras=cameras,
@@ -74,9 +95,12 @@ class ScriptedConfig:
         )
 
 
-def recording_config(config: ScriptedConfig) -> RecordingConfig | KitchenRecordingConfig:
-    """The recorder's config (`RecordingConfig` for ALOHA, `KitchenRecordingConfig`); `CommandError` for
-    options the task refuses or a --dataset.root that would lose data."""
+def recording_config(
+    config: ScriptedConfig,
+) -> RecordingConfig | KitchenRecordingConfig | MetaworldRecordingConfig:
+    """The recorder's config (`RecordingConfig` for ALOHA, `KitchenRecordingConfig`,
+    `MetaworldRecordingConfig`); `CommandError` for options the task refuses or a --dataset.root that would
+    lose data."""
     dataset = config.dataset
     common = dict(
         root=dataset.root, num_episodes=dataset.num_episodes, observation=config.observation(),
@@ -84,6 +108,14 @@ def recording_config(config: ScriptedConfig) -> RecordingConfig | KitchenRecordi
         overwrite=config.overwrite, repo_id=dataset.resolved_repo_id(),
     )  # fmt: skip
     try:
+        if config.metaworld:
+            from lerobot_meat.datasets.scripted.metaworld_recorder import (  # noqa: PLC0415
+                MetaworldRecordingConfig,
+            )
+
+            common.pop("only_success")  # MetaWorld keeps only successful episodes, always
+            tasks = tuple(config.tasks or [config.task])
+            return MetaworldRecordingConfig(tasks=tasks, task_code=config.task_code, **common)
         if config.task == KITCHEN:
             from lerobot_meat.datasets.scripted.kitchen_recorder import KitchenRecordingConfig  # noqa: PLC0415
 
@@ -99,6 +131,15 @@ def record(config: ScriptedConfig) -> None:
     """Record the dataset `config` describes and print its summary line."""
     logging.basicConfig(level=logging.WARNING)
     cfg = recording_config(config)
+    if config.metaworld:
+        from lerobot_meat.datasets.scripted.metaworld_recorder import record_metaworld_dataset  # noqa: PLC0415
+
+        summary = record_metaworld_dataset(cfg)
+        rates = ", ".join(
+            f"{task} {t['n_saved']}/{t['n_attempts']}" for task, t in summary["per_task"].items()
+        )
+        print(f"metaworld: successful expert episodes kept of those run: {rates}; saved to {cfg.root}")
+        return
     if not isinstance(cfg, RecordingConfig):
         from lerobot_meat.datasets.scripted.kitchen_recorder import record_kitchen_dataset  # noqa: PLC0415
 
@@ -120,7 +161,7 @@ COMMAND = Command(
     prog="lerobot-meat-scripted",
     config_class=ScriptedConfig,
     run=record,
-    description="Record scripted ALOHA or Franka Kitchen demonstrations as a LeRobotDataset.",
+    description="Record scripted ALOHA, Franka Kitchen or MetaWorld demonstrations as a LeRobotDataset.",
     exit_status="exit status: 0 when the dataset is written, 2 for a bad flag or --dataset.root (one line), "
     "130 on Ctrl-C (nothing is left at --dataset.root, and an existing dataset there is kept)",
     # The recorder has already removed its partial output on the way out; a traceback would add nothing.
