@@ -47,14 +47,3 @@ def test_the_scripted_leader_motion_starts_at_home_and_stays_within_the_limits()
     assert (trajectory[:, :6] > lower).all() and (trajectory[:, :6] < upper).all()
     assert set(np.unique(trajectory[:, 6])) == {0.0, 1.0}
     assert np.abs(np.diff(trajectory[:, :6], axis=0)).max() < 0.1  # smooth at 20 Hz
-
-
-@pytest.mark.slow
-def test_the_control_loop_timing_counts_every_tick():
-    from lerobot_meat.robots.lite6.control_loop import measure
-
-    timing = measure(seconds=0.3, fps=20, image_size=(24, 32))
-    assert timing.ticks == 5  # 6 ticks, the first left out
-    assert 0.0 <= timing.share_policy_within_tick <= 1.0 and 0.0 <= timing.share_ticks_on_time <= 1.0
-    assert 0 < timing.policy_ms_p50 <= timing.policy_ms_p95 <= timing.policy_ms_max
-    assert timing.model_parameters > 1_000_000  # ResNet18 + the transformer

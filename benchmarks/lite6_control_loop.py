@@ -4,13 +4,15 @@ The loop is `lerobot-record --policy.path`'s: observe, `predict_action` (preproc
 postprocess), `send_action`, sleep to the tick. With temporal ensembling (the paper's deployment) the model
 runs on every tick; without it, once per `n_action_steps` ticks and the others pop a queued action.
 
-    python -m lerobot_meat.robots.lite6.control_loop --seconds 10 --image-size 96x128
-    python -m lerobot_meat.robots.lite6.control_loop --paper-dims --image-size 480x640 --seconds 5
+    MUJOCO_GL=egl .venv/bin/python benchmarks/lite6_control_loop.py --seconds=10 --image_height=96 \
+        --image_width=128
+    MUJOCO_GL=egl .venv/bin/python benchmarks/lite6_control_loop.py --policy.paper_dims=true \
+        --image_height=480 --image_width=640 --seconds=5
 """
 
-import argparse
+import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import torch
@@ -27,6 +29,7 @@ from lerobot.utils.robot_utils import precise_sleep
 from tqdm import tqdm
 
 from lerobot_meat import MEATConfig, MEATPolicy, make_meat_pre_post_processors
+from lerobot_meat.command_line import Command
 from lerobot_meat.robots.lite6.arm import HOME
 from lerobot_meat.robots.lite6.camera_config import Lite6SimCameraConfig
 from lerobot_meat.robots.lite6_follower.config_lite6_follower import Lite6FollowerConfig
@@ -135,27 +138,52 @@ def measure(
     )
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--seconds", type=float, default=10.0)
-    parser.add_argument("--fps", type=int, default=20)
-    parser.add_argument("--image-size", default="96x128", help="HxW of both cameras")
-    parser.add_argument(
-        "--paper-dims", action="store_true", help="the paper's Table 11 model, not a small one"
-    )
-    parser.add_argument("--no-temporal-ensembling", action="store_true", help="run the model once per chunk")
-    parser.add_argument("--device", default="cpu")
-    args = parser.parse_args(argv)
-    try:
-        height, width = (int(v) for v in args.image_size.lower().split("x"))
-    except ValueError:
-        parser.error(f"--image-size must be HxW like 96x128, got {args.image_size!r}")
+@dataclass
+class RandomMEATConfig:
+    """`--policy.*`: the randomly initialised MEAT that the loop runs."""
+
+    device: str = "cpu"  # where the policy runs
+    paper_dims: bool = False  # the paper's Table 11 model, not a small one
+    temporal_ensembling: bool = True  # false: the model runs once per chunk, the ticks between pop actions
+
+
+@dataclass
+class ControlLoopConfig:
+    seconds: float = 10.0  # how long the loop runs
+    fps: int = 20  # control ticks per second
+    image_height: int = 96  # of both cameras
+    image_width: int = 128  # of both cameras
+    policy: RandomMEATConfig = field(default_factory=RandomMEATConfig)
+
+    def __post_init__(self) -> None:
+        # The first tick builds caches and is left out of the figures: at least one more must be timed.
+        if self.fps < 1 or int(self.seconds * self.fps) < 2:
+            raise ValueError(f"--seconds x --fps must be 2 ticks or more, got {self.seconds} s at {self.fps}")
+        if self.image_height < 1 or self.image_width < 1:
+            size = f"{self.image_height}x{self.image_width}"
+            raise ValueError(f"--image_height and --image_width must be >= 1, got {size}")
+
+
+def time_control_loop(config: ControlLoopConfig) -> None:
+    policy = config.policy
     timing = measure(
-        args.seconds, args.fps, (height, width), args.paper_dims, not args.no_temporal_ensembling, args.device
+        config.seconds,
+        config.fps,
+        (config.image_height, config.image_width),
+        policy.paper_dims,
+        policy.temporal_ensembling,
+        policy.device,
     )
     for key, value in asdict(timing).items():
         print(f"{key}: {value}")
 
 
+COMMAND = Command(
+    prog="benchmarks/lite6_control_loop.py",
+    config_class=ControlLoopConfig,
+    run=time_control_loop,
+    description=__doc__.split("\n")[0],
+)
+
 if __name__ == "__main__":
-    main()
+    sys.exit(COMMAND.main())
