@@ -3,13 +3,14 @@ and with one camera re-rendered at 96x128 and at 480x640. The dataset (random ac
 gymnasium-robotics' FrankaKitchen-v1, stored with Minari) is written into a temporary Minari root:
 
     MUJOCO_GL=egl HF_HUB_OFFLINE=1 .venv/bin/python benchmarks/minari_kitchen_throughput.py \
-        --episodes 4 --length 280 --camera-episodes 1
+        --episodes=4 --episode_length=280 --camera_episodes=1
 """
 
-import argparse
 import json
 import os
+import sys
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import gymnasium
@@ -18,6 +19,7 @@ import minari
 import numpy as np
 from minari.data_collector.episode_buffer import EpisodeBuffer
 
+from lerobot_meat.command_line import Command
 from lerobot_meat.datasets.convert import ConvertOptions, get_source_format
 from lerobot_meat.datasets.convert.convert import convert
 from lerobot_meat.tasks import KITCHEN_COMPLETE_TASKS
@@ -53,12 +55,18 @@ def write_dataset(dataset_id: str, episodes: int, length: int) -> None:
     env.close()
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--episodes", type=int, default=4)
-    parser.add_argument("--length", type=int, default=280)
-    parser.add_argument("--camera-episodes", type=int, default=1, help="episodes converted with a camera")
-    args = parser.parse_args()
+@dataclass
+class KitchenThroughputConfig:
+    episodes: int = 4  # random-action episodes in the Minari dataset
+    episode_length: int = 280  # steps per episode
+    camera_episodes: int = 1  # episodes converted with a camera
+
+    def __post_init__(self) -> None:
+        if min(self.episodes, self.episode_length, self.camera_episodes) < 1:
+            raise ValueError("--episodes, --episode_length and --camera_episodes must be >= 1")
+
+
+def measure(config: KitchenThroughputConfig) -> None:
     cases = [
         ("state only", None, None, 0),
         ("overview 96x128", ("overview",), (96, 128), 0),
@@ -68,10 +76,10 @@ def main() -> None:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         os.environ["MINARI_DATASETS_PATH"] = str(Path(tmp) / "minari")
-        write_dataset("D4RL/kitchen/random-v2", args.episodes, args.length)
+        write_dataset("D4RL/kitchen/random-v2", config.episodes, config.episode_length)
         for index, (label, cameras, size, workers) in enumerate(cases):
             options = ConvertOptions(
-                cameras=cameras, image_size=size, max_episodes=args.camera_episodes if cameras else None
+                cameras=cameras, image_size=size, max_episodes=config.camera_episodes if cameras else None
             )
             out = Path(tmp) / f"out_{index}"
             summary = convert(get_source_format("minari"), Path("D4RL/kitchen/random-v2"), out, options,
@@ -86,11 +94,18 @@ def main() -> None:
                 }
             )
             print(json.dumps(rows[-1]), flush=True)
-    print("| source | --num-workers | frames | seconds | frames/s |\n|---|---|---|---|---|")
+    print("| source | --num_workers | frames | seconds | frames/s |\n|---|---|---|---|---|")
     for row in rows:
         cells = (row["case"], row["num_workers"], row["frames"], row["seconds"], row["frames_per_second"])
         print("| " + " | ".join(str(cell) for cell in cells) + " |")
 
 
+COMMAND = Command(
+    prog="benchmarks/minari_kitchen_throughput.py",
+    config_class=KitchenThroughputConfig,
+    run=measure,
+    description=__doc__.split("\n")[0],
+)
+
 if __name__ == "__main__":
-    main()
+    sys.exit(COMMAND.main())

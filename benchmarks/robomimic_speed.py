@@ -2,18 +2,21 @@
 `lerobot-meat-convert --format=robomimic` re-rendering a states-only file (one random-action demo per task,
 recorded here):
 
-    MUJOCO_GL=egl HF_HUB_OFFLINE=1 .venv/bin/python benchmarks/robomimic_speed.py --steps 10 --length 20
+    MUJOCO_GL=egl HF_HUB_OFFLINE=1 .venv/bin/python benchmarks/robomimic_speed.py --steps=10 \
+        --episode_length=20
 """
 
-import argparse
 import json
+import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
+from lerobot_meat.command_line import Command
 from lerobot_meat.datasets.convert import ConvertOptions
 from lerobot_meat.datasets.convert.convert import convert
 from lerobot_meat.datasets.convert.robomimic import Demo, RobomimicHdf5, rollout_demo, write_file
@@ -59,17 +62,36 @@ def conversion(task: str, length: int, workers: int, tmp: Path) -> dict:
             "seconds": round(summary.seconds, 1), "frames_per_second": rate}  # fmt: skip
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--steps", type=int, default=10)
-    parser.add_argument("--length", type=int, default=20, help="frames per demo (2 demos per task)")
-    args = parser.parse_args()
-    rows = [env_times(task, cameras, size, args.steps) for task in TASKS for cameras, size in OBSERVATIONS]
+@dataclass
+class RobomimicSpeedConfig:
+    steps: int = 10  # env steps timed per task and observation
+    episode_length: int = 20  # frames per converted demo (2 demos per task)
+
+    def __post_init__(self) -> None:
+        if self.steps < 1 or self.episode_length < 1:
+            raise ValueError(
+                f"--steps and --episode_length must be >= 1, got {self.steps}, {self.episode_length}"
+            )
+
+
+def measure(config: RobomimicSpeedConfig) -> None:
+    rows = [env_times(task, cameras, size, config.steps) for task in TASKS for cameras, size in OBSERVATIONS]
     with tempfile.TemporaryDirectory() as tmp:
-        rows += [conversion(task, args.length, workers, Path(tmp)) for task in TASKS for workers in (0, 2)]
+        rows += [
+            conversion(task, config.episode_length, workers, Path(tmp))
+            for task in TASKS
+            for workers in (0, 2)
+        ]
     for row in rows:
         print(json.dumps(row))
 
 
+COMMAND = Command(
+    prog="benchmarks/robomimic_speed.py",
+    config_class=RobomimicSpeedConfig,
+    run=measure,
+    description=__doc__.split("\n")[0],
+)
+
 if __name__ == "__main__":
-    main()
+    sys.exit(COMMAND.main())

@@ -4,16 +4,29 @@ After a training step (forward, backward, optimizer step), every `SparseMoE` hol
 until the next forward. This script counts the bytes of the distinct tensor storages those decisions keep
 alive, at the paper's dims with one camera, for the package found on `PYTHONPATH` / in the environment:
 
-    HF_HUB_OFFLINE=1 .venv/bin/python benchmarks/routing_record_memory.py --batch-size 8
+    HF_HUB_OFFLINE=1 .venv/bin/python benchmarks/routing_record_memory.py --batch_size=8
 """
 
-import argparse
 import json
+import sys
+from dataclasses import dataclass
 
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 
 from lerobot_meat import MEATConfig, MEATPolicy
+from lerobot_meat.command_line import Command
+
+
+@dataclass
+class RoutingMemoryConfig:
+    batch_size: int = 8  # of the training step
+    image_height: int = 480  # of the one camera
+    image_width: int = 640  # of the one camera
+
+    def __post_init__(self) -> None:
+        if min(self.batch_size, self.image_height, self.image_width) < 1:
+            raise ValueError("--batch_size, --image_height and --image_width must be >= 1")
 
 
 def held_bytes(policy: MEATPolicy) -> dict[str, int]:
@@ -35,16 +48,12 @@ def held_bytes(policy: MEATPolicy) -> dict[str, int]:
     return by_field
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--batch-size", type=int, default=8)
-    parser.add_argument("--height", type=int, default=480)
-    parser.add_argument("--width", type=int, default=640)
-    args = parser.parse_args()
+def measure(flags: RoutingMemoryConfig) -> None:
     torch.manual_seed(0)
+    height, width = flags.image_height, flags.image_width
     config = MEATConfig(
         input_features={
-            "observation.images.top": PolicyFeature(FeatureType.VISUAL, (3, args.height, args.width)),
+            "observation.images.top": PolicyFeature(FeatureType.VISUAL, (3, height, width)),
             "observation.state": PolicyFeature(FeatureType.STATE, (14,)),
         },
         output_features={"action": PolicyFeature(FeatureType.ACTION, (14,))},
@@ -53,9 +62,9 @@ def main() -> None:
     )
     policy = MEATPolicy(config)
     policy.train()
-    b, chunk = args.batch_size, config.chunk_size
+    b, chunk = flags.batch_size, config.chunk_size
     batch = {
-        "observation.images.top": torch.rand(b, 3, args.height, args.width),
+        "observation.images.top": torch.rand(b, 3, height, width),
         "observation.state": torch.randn(b, 14),
         "action": torch.randn(b, chunk, 14),
         "action_is_pad": torch.zeros(b, chunk, dtype=torch.bool),
@@ -69,5 +78,12 @@ def main() -> None:
                       "by_field_mb": {k: v / 2**20 for k, v in by_field.items()}}, indent=1))  # fmt: skip
 
 
+COMMAND = Command(
+    prog="benchmarks/routing_record_memory.py",
+    config_class=RoutingMemoryConfig,
+    run=measure,
+    description=__doc__.split("\n")[0],
+)
+
 if __name__ == "__main__":
-    main()
+    sys.exit(COMMAND.main())
