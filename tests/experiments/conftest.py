@@ -47,7 +47,7 @@ class FakeCLIs:
             root = Path(args["dataset.root"])
             root.mkdir(parents=True, exist_ok=True)  # --overwrite=true
             summary = {
-                "task": args["task"],
+                "task": args.get("task") or args["tasks"],  # --tasks: a task group
                 "n_episodes": 2,
                 "n_success": 2,
                 "n_saved": 2,

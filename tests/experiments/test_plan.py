@@ -21,7 +21,7 @@ from lerobot_meat.experiments.plan import (
 PLANS = Path(__file__).resolve().parents[2] / "examples" / "plans"
 COMMITTED_PLANS = sorted(PLANS.glob("*.yaml"))
 # The plans of other questions than the four-model comparison.
-OTHER_PLANS = {"cpu_upcycling.yaml", "cpu_vision_pilot.yaml"}
+OTHER_PLANS = {"cpu_upcycling.yaml", "cpu_vision_pilot.yaml", "cpu_metaworld_pilot.yaml"}  # a cost pilot
 COMPARISON_PLANS = [path for path in COMMITTED_PLANS if path.name not in OTHER_PLANS]
 
 
@@ -64,7 +64,11 @@ def test_the_vision_pilot_sees_the_cube_only_through_the_top_camera():
     seen = plan.observation
     assert (seen.cameras, seen.image_height, seen.image_width) == (["top"], 120, 160)
     assert not seen.environment_state
-    assert set(plan.models) == {"act", "meat"} and len(plan.seeds) >= 2
+    assert set(plan.models) == {"act", "meat", "dense_act"} and len(plan.seeds) >= 3
+    meat = plan.model_flags("meat")
+    assert plan.model_flags("dense_act")["dim_feedforward"] == meat["dim_feedforward"] * 3  # FLOP-matched
+    pairs = plan.comparison_pairs()
+    assert ("meat", "dense_act") in pairs and ("dense_act", "act") in pairs
 
 
 def test_calibration_plan_differs_from_cpu_transfer_cube_only_in_steps_and_added_seeds():

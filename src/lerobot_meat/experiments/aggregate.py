@@ -172,6 +172,12 @@ class Results:
     pending: list[str] = field(default_factory=list)  # ids of runs not executed yet
     plan: str = ""
     datasets: dict[str, DatasetStatus] = field(default_factory=dict)
+    # a results key that is not a registry task (a task group, its tasks' episodes pooled) -> the registry
+    # task whose stages it is counted by
+    stage_tasks: dict[str, str] = field(default_factory=dict)
+
+    def stage_task(self, key: str) -> str:
+        return self.stage_tasks.get(key, key)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -249,23 +255,27 @@ def aggregate_results(
     success_summary: str | None = None,
     checkpoint_rewards: CheckpointRewards | None = None,
     final_step: int = 0,
+    stage_tasks: Mapping[str, str] | None = None,
 ) -> Results:
     """The tables from finished runs; a comparison is reported per task when both models have runs.
 
     With `success_summary`, Table 2 from each seed's final rewards (at training step `final_step`) and, for
-    "checkpoints", its intermediate checkpoints' `checkpoint_rewards`.
+    "checkpoints", its intermediate checkpoints' `checkpoint_rewards`. `stage_tasks` maps a key of
+    `max_rewards` that is not a registry task (a task group) to the task whose stages count its rewards.
     """
+    stage_tasks = dict(stage_tasks or {})
     # routing draws with matplotlib; imported here so that reading a plan does not load it.
     from lerobot_meat.routing.tables import TABLE3_COLUMNS
 
     tasks: dict[str, TaskResults] = {}
     for task, models in max_rewards.items():
         results = TaskResults()
+        spec = TASKS[stage_tasks.get(task, task)]
         for model, seeds in models.items():
             if seeds:
                 ordered = sorted(seeds)
                 results.table1[model] = StageRow(
-                    ordered, aggregate_runs([list(seeds[s]) for s in ordered], task)
+                    ordered, aggregate_runs([list(seeds[s]) for s in ordered], spec.name)
                 )
         for model, rows in routing.get(task, {}).items():
             if rows:
@@ -277,10 +287,10 @@ def aggregate_results(
             if model in results.table1 and reference in results.table1:
                 runs_a = [list(models[model][s]) for s in sorted(models[model])]
                 runs_b = [list(models[reference][s]) for s in sorted(models[reference])]
-                interval = bootstrap_difference(runs_a, runs_b, TASKS[task].max_stage, n_boot=n_boot)
+                interval = bootstrap_difference(runs_a, runs_b, spec.max_stage, n_boot=n_boot)
                 results.differences.append(Difference(model, reference, interval))
         if success_summary is not None:
-            stage = TASKS[task].max_stage
+            stage = spec.max_stage
             for model in results.table1:
                 seeds = models[model]
                 earlier = (checkpoint_rewards or {}).get(task, {}).get(model, {})
@@ -294,7 +304,7 @@ def aggregate_results(
                 }
                 results.table2[model] = table2_row(rates, success_summary, [*steps, final_step])
         tasks[task] = results
-    return Results(tasks, list(failed), list(pending))
+    return Results(tasks, list(failed), list(pending), stage_tasks=stage_tasks)
 
 
 def _success(max_rewards: Sequence[float], stage: int) -> float:
@@ -316,7 +326,9 @@ class Collected:
 
 def collect(plan: Plan, store: RunStore) -> Collected:
     """Read every run's results; only runs whose status is done count."""
-    data = Collected({task: {model: {} for model in plan.models} for task in plan.tasks}, {}, [], [])
+    # A group's tasks, then the group itself: its tasks' episodes pooled (their mean success).
+    keys = [key for task in plan.tasks for key in dict.fromkeys([*plan.members(task), task])]
+    data = Collected({key: {model: {} for model in plan.models} for key in keys}, {}, [], [])
     for run in plan.runs():
         status = read_run_status(store, run)
         if status is None:
@@ -326,10 +338,19 @@ def collect(plan: Plan, store: RunStore) -> Collected:
             data.failed.append(status)
             continue
         directory = store.run_dir(run)
+        members = plan.members(run.task)
         try:
-            data.max_rewards[run.task][run.model][run.seed] = max_rewards_from_eval_info(
-                directory / "eval_info.json"
-            )
+            if members == [run.task]:
+                data.max_rewards[run.task][run.model][run.seed] = max_rewards_from_eval_info(
+                    directory / "eval_info.json"
+                )
+            else:
+                pooled = []
+                for member in members:
+                    rewards = max_rewards_from_eval_info(directory / f"eval.{member}_info.json")
+                    data.max_rewards[member][run.model][run.seed] = rewards
+                    pooled += rewards
+                data.max_rewards[run.task][run.model][run.seed] = pooled
             for step in plan.eval_steps()[:-1]:
                 rewards = max_rewards_from_eval_info(directory / f"eval_{step}_info.json")
                 data.checkpoints.setdefault(run.task, {}).setdefault(run.model, {}).setdefault(run.seed, {})
@@ -339,7 +360,8 @@ def collect(plan: Plan, store: RunStore) -> Collected:
                 data.routing.setdefault(run.task, {}).setdefault(run.model, {})[run.seed] = row
         except (OSError, ValueError, KeyError, IndexError) as error:
             # A "done" run with unreadable files is reported, not silently dropped or allowed to crash.
-            data.max_rewards[run.task][run.model].pop(run.seed, None)
+            for key in {*members, run.task}:
+                data.max_rewards[key][run.model].pop(run.seed, None)
             data.failed.append(
                 replace(status, failed_stage="aggregate", error=f"unreadable results: {error}")
             )
@@ -382,6 +404,7 @@ def aggregate_plan(
         success_summary=plan.success_summary,
         checkpoint_rewards=data.checkpoints,
         final_step=plan.train.steps,
+        stage_tasks={group: plan.task_spec(group).name for group in plan.task_groups if group in plan.tasks},
     )
     results.plan = plan.name
     missing: list[str] = []

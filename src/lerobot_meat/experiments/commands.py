@@ -49,9 +49,10 @@ def record_command(plan: Plan, store: RunStore, task: str, heldout: bool = False
     if heldout:
         root, repo_id = store.heldout_root(task), f"local/{task}_heldout"
         num_episodes, seed = plan.chunk_error.episodes, plan.chunk_error.seed
+    members = plan.members(task)
     cmd = [
         str(bin_dir() / "lerobot-meat-scripted"),
-        f"--task={task}",
+        f"--task={task}" if members == [task] else f"--tasks={flag_value(members)}",
         f"--dataset.root={root}",
         f"--dataset.repo_id={repo_id}",
         f"--dataset.num_episodes={num_episodes}",
@@ -71,6 +72,8 @@ def record_command(plan: Plan, store: RunStore, task: str, heldout: bool = False
         cmd.append("--shadows=false")
     if dataset.subtasks is not None:
         cmd.append(f"--subtasks={subtasks_value(dataset.subtasks)}")
+    if dataset.task_code:
+        cmd.append("--task_code=true")
     return cmd
 
 
@@ -173,16 +176,28 @@ def train_command(plan: Plan, store: RunStore, run: Run) -> list[str]:
     ]
 
 
-def eval_command(plan: Plan, store: RunStore, run: Run, step: int | None = None) -> list[str]:
-    """lerobot-eval of the run's final checkpoint, or of the one saved at `step` (into `eval_<step>`)."""
+def eval_dir_name(plan: Plan, run: Run, step: int | None = None, member: str | None = None) -> str:
+    """The folder of one evaluation in the run's directory: `eval`, `eval_<step>` for an intermediate
+    checkpoint, `eval.<task>` for one task of a task group."""
+    if member is not None and plan.members(run.task) != [member]:
+        return f"eval.{member}"
+    return "eval" if step is None else f"eval_{step}"
+
+
+def eval_command(
+    plan: Plan, store: RunStore, run: Run, step: int | None = None, member: str | None = None
+) -> list[str]:
+    """lerobot-eval of the run's final checkpoint, or of the one saved at `step` (into `eval_<step>`), on
+    the run's task or on `member`, one task of its group (into `eval.<member>`)."""
     evaluation, obs = plan.eval, plan.observation
+    member = member or plan.members(run.task)[0]
     checkpoint = store.checkpoint(run) if step is None else store.checkpoint_at(run, step, plan.train.steps)
     cmd = [
         str(bin_dir() / "lerobot-eval"),
         f"--policy.path={checkpoint}",
         f"--policy.device={evaluation.device}",
         f"--env.type={evaluation.env_type}",
-        f"--env.task={TASKS[run.task].gym_id}",
+        f"--env.task={TASKS[member].gym_id}",
     ]
     if evaluation.env_type in OBSERVED_ENV_TYPES:
         # The env renders exactly what the dataset recorded (shadows included), so the policy gets the
@@ -195,9 +210,11 @@ def eval_command(plan: Plan, store: RunStore, run: Run, step: int | None = None)
         ]
     if evaluation.env_type == "aloha_fast":
         cmd.append(f"--env.shadows={flag_value(obs.shadows)}")
+    if evaluation.env_type == "mw_state":  # the environment state the dataset recorded, code and all
+        cmd.append(f"--env.task_code={flag_value(plan.dataset.task_code)}")
     if evaluation.env_type == "franka_kitchen":  # the subtasks the demonstrations did, in their order
         cmd.append(f"--env.tasks_to_complete={flag_value(list(kitchen_task_set(plan.dataset.subtasks)))}")
-    episode_length = evaluation.episode_length_for(run.task)
+    episode_length = evaluation.episode_length_for(member)
     if episode_length is not None:
         cmd.append(f"--env.episode_length={episode_length}")
     cmd += [f"--env.{key}={flag_value(value)}" for key, value in evaluation.env_flags.items()]
@@ -205,7 +222,7 @@ def eval_command(plan: Plan, store: RunStore, run: Run, step: int | None = None)
         f"--eval.n_episodes={evaluation.n_episodes}",
         f"--eval.batch_size={evaluation.batch_size}",
         f"--seed={evaluation.seed}",  # the same for every model and seed: identical evaluation episodes
-        f"--output_dir={store.run_dir(run) / ('eval' if step is None else f'eval_{step}')}",
+        f"--output_dir={store.run_dir(run) / eval_dir_name(plan, run, step, member)}",
         *evaluation.flags,
     ]
 
@@ -250,7 +267,12 @@ def run_commands(plan: Plan, store: RunStore, run: Run) -> dict[str, list[str]]:
     commands["train"] = train_command(plan, store, run)
     for step in plan.eval_steps()[:-1]:  # the intermediate checkpoints, where the plan evaluates them
         commands[f"eval_{step}"] = eval_command(plan, store, run, step)
-    commands["eval"] = eval_command(plan, store, run)
+    members = plan.members(run.task)
+    if members == [run.task]:
+        commands["eval"] = eval_command(plan, store, run)
+    else:  # one evaluation per task of the group
+        for member in members:
+            commands[eval_dir_name(plan, run, member=member)] = eval_command(plan, store, run, member=member)
     if plan.chunk_error.enabled:
         commands["chunk_error"] = chunk_error_command(plan, store, run)
     if plan.records_routing(run):

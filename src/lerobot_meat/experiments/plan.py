@@ -104,22 +104,26 @@ class Plan:
     # paper's Table 9 chunk size per task).
     task_policy_flags: dict[str, dict[str, Any]] = field(default_factory=dict)
     executor: ExecutorSpec = field(default_factory=ExecutorSpec)
+    # group name -> registry tasks recorded into one dataset, trained on together and evaluated one by one;
+    # a group's name stands in `tasks` for its runs (MetaWorld tasks only: their recorder takes several).
+    task_groups: dict[str, list[Str]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not NAME_PATTERN.match(self.name):
             fail("name", f"may hold only letters, digits, '_', '.', '-', got {self.name!r}")
         self.output_dir = Path(self.output_dir or f"outputs/experiments/{self.name}")
+        self._check_task_groups()
         self._check_tasks_and_seeds()
         self.observation.shadows = self.dataset.shadows
-        for task in self.tasks:
+        for task in self.evaluated_tasks():
             try:
                 self.observation.validate(TASKS[task], prefix="observation.")
             except ValueError as error:
                 raise PlanError(f"plan field 'observation' does not fit task {task!r}: {error}") from error
         if isinstance(self.eval.episode_length, Mapping):
-            unknown = sorted(set(self.eval.episode_length) - set(self.tasks))
+            unknown = sorted(set(self.eval.episode_length) - set(self.evaluated_tasks()))
             if unknown:
-                fail("eval.episode_length", f"names task(s) {unknown} that are not in 'tasks'")
+                fail("eval.episode_length", f"names task(s) {unknown} that are not evaluated")
         if self.eval.device is None:
             self.eval.device = self.train.device
         self._check_models()
@@ -151,6 +155,39 @@ class Plan:
         self._check_sources()
         self._check_task_flags()
 
+    def _check_task_groups(self) -> None:
+        for name, members in self.task_groups.items():
+            where = f"task_groups.{name}"
+            if name in TASKS or not NAME_PATTERN.match(name):
+                fail("task_groups", f"has the name {name!r}: a group's name is not a registry task's, and "
+                     "holds only letters, digits, '_', '.', '-'")  # fmt: skip
+            unknown = [task for task in members if task not in TASKS]
+            if unknown or len(members) < 2 or len(set(members)) != len(members):
+                fail(where, f"must list two or more distinct registry tasks, got {members}")
+            env_types = {TASKS[task].env_type for task in members}
+            if env_types != {"mw_state"}:
+                fail(where, f"must hold MetaWorld tasks (env type mw_state) only, got {sorted(env_types)}")
+        if self.task_groups and self.eval.every is not None:
+            fail("eval.every", "evaluates intermediate checkpoints, which task groups do not support yet")
+        if self.dataset.task_code and any(
+            TASKS[member].env_type != "mw_state" for task in self.tasks for member in self.members(task)
+            if member in TASKS
+        ):  # fmt: skip
+            fail("dataset.task_code", "is for MetaWorld tasks (env type mw_state) only")
+
+    def members(self, task: str) -> list[str]:
+        """The registry tasks a plan task stands for: a group's members, or the task itself."""
+        return list(self.task_groups.get(task, [task]))
+
+    def evaluated_tasks(self) -> list[str]:
+        """Every registry task some run is evaluated on, in plan order."""
+        return list(dict.fromkeys(member for task in self.tasks for member in self.members(task)))
+
+    def task_spec(self, key: str):
+        """The registry task whose stages a results key uses: a task's own, a group's first member's (the
+        members of a group share their stages)."""
+        return TASKS[self.members(key)[0]]
+
     def _check_task_flags(self) -> None:
         unknown = sorted(set(self.task_policy_flags) - set(self.tasks))
         if unknown:
@@ -166,7 +203,7 @@ class Plan:
         if unknown:
             fail("dataset.source", f"names task(s) {unknown} that are not in 'tasks'")
         for task in self.tasks:
-            if TASKS[task].env_type == "robomimic" and task not in self.dataset.source:
+            if task in TASKS and TASKS[task].env_type == "robomimic" and task not in self.dataset.source:
                 fail(
                     "dataset.source", f"has no file for {task!r}: RoboMimic tasks are converted, not scripted"
                 )
@@ -198,8 +235,8 @@ class Plan:
         if not self.tasks:
             fail("tasks", "must be a non-empty list")
         for task in self.tasks:
-            if task not in TASKS:
-                fail("tasks", f"holds {task!r}, which is not one of {sorted(TASKS)}")
+            if task not in TASKS and task not in self.task_groups:
+                fail("tasks", f"holds {task!r}, neither a task of {sorted(TASKS)} nor one of task_groups")
         if len(set(self.tasks)) != len(self.tasks):
             fail("tasks", f"has duplicates: {self.tasks}")
         if not self.seeds:

@@ -22,8 +22,10 @@ def _pm(mean: float | None, std: float | None, n: int, spec: str = "{:.1f}") -> 
 
 
 def _table1(task: str, results: Results) -> list[str]:
-    columns = list(TASKS[task].table_columns)
-    lines = [f"## {task}\n\n### Table 1: stage-wise success (%)\n"]
+    columns = list(TASKS[results.stage_task(task)].table_columns)
+    pooled = results.stage_task(task) != task
+    title = f"{task}: its tasks' episodes pooled (the mean over its tasks)" if pooled else task
+    lines = [f"## {title}\n\n### Table 1: stage-wise success (%)\n"]
     lines.append("| model | " + " | ".join(columns) + " | seeds | episodes/seed |")
     lines.append("|---|" + "---|" * (len(columns) + 2))
     for model, row in results.tasks[task].table1.items():
@@ -90,7 +92,7 @@ def _differences(task: str, results: Results) -> list[str]:
     differences = results.tasks[task].differences
     if not differences:
         return []
-    lines = [f"### Final-stage (reward {TASKS[task].max_stage}) success: differences\n"]
+    lines = [f"### Final-stage (reward {TASKS[results.stage_task(task)].max_stage}) success: differences\n"]
     lines.append("| model | reference | difference (pp) | 95% bootstrap CI (pp) | seeds | episodes |")
     lines.append("|---|---|---|---|---|---|")
     for d in differences:

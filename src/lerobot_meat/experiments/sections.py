@@ -18,7 +18,7 @@ FLAG_NAME_PATTERN = re.compile(r"^[A-Za-z_][A-Za-z0-9_.]*$")
 # Flags the harness sets itself; a plan setting them too would be silently overridden or clash.
 RESERVED_POLICY_FLAGS = ("type", "path", "device", "push_to_hub")
 # Env types whose config takes the plan's observation block (cameras, image size, environment state).
-OBSERVED_ENV_TYPES = ("aloha_fast", "robomimic", "franka_kitchen")
+OBSERVED_ENV_TYPES = ("aloha_fast", "robomimic", "franka_kitchen", "mw_state")
 # How Table 2's "highest | average" success is taken (`success_summary`; see `aggregate.table2_row`).
 SUCCESS_SUMMARIES = ("seeds", "checkpoints")
 
@@ -61,6 +61,8 @@ class DatasetSpec:
     source: dict[str, Str] = field(default_factory=dict)
     filter_key: Str | None = None
     num_workers: Int = 0  # threads of the conversion (`lerobot-meat-convert --num_workers`)
+    # MetaWorld: the task's one-hot code in the environment state, recorded and evaluated alike
+    task_code: Bool = False
 
     def __post_init__(self) -> None:
         _at_least("dataset", self, num_episodes=1, episode_length=1, seed=0, num_workers=0)
@@ -120,6 +122,8 @@ class EvalSpec:
             managed |= {"shadows"}
         if self.env_type == "franka_kitchen":
             managed |= {"tasks_to_complete"}  # follows dataset.subtasks
+        if self.env_type == "mw_state":
+            managed |= {"task_code"}  # follows dataset.task_code
         clash = sorted(managed & set(self.env_flags))
         if clash:
             fail("eval.env_flags", f"sets {clash}, which the harness sets (observation / eval keys)")

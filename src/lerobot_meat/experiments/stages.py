@@ -226,14 +226,19 @@ def run_stages(plan: Plan, store: RunStore, run: Run) -> list[Stage]:
             requires=start,
             required_from=source_id,
         ),
+    ]
+    # The final checkpoint's evaluation: of the run's task, or one per task of its group (`eval.<task>`).
+    stages += [
         Stage(
-            "eval",
-            commands["eval"],
-            directory / "eval_info.json",
+            name,
+            commands[name],
+            directory / f"{name}_info.json",
             max_rewards_from_eval_info,  # fails loudly on a file without per-episode rewards
-            (directory / "eval",),
-            produced=directory / "eval" / "eval_info.json",
-        ),
+            (directory / name,),
+            produced=directory / name / "eval_info.json",
+        )
+        for name in commands
+        if name == "eval" or name.startswith("eval.")
     ]
     for name in (name for name in commands if name.startswith("eval_")):
         # An intermediate checkpoint's evaluation, before the final one.

@@ -1,0 +1,82 @@
+"""Task groups: several MetaWorld tasks recorded into one dataset, trained on together and evaluated one by
+one, reported per task and pooled."""
+
+import pytest
+
+from lerobot_meat.experiments import aggregate_plan, execute_plan, parse_plan
+from lerobot_meat.experiments.commands import record_command, run_commands
+from lerobot_meat.experiments.decoding import PlanError
+from lerobot_meat.experiments.report import results_markdown
+from lerobot_meat.experiments.stages import run_stages
+from lerobot_meat.experiments.store import RunStore
+
+MEMBERS = ["metaworld_reach", "metaworld_push"]
+
+
+@pytest.fixture
+def group_plan(plan_dict) -> dict:
+    plan_dict.update(tasks=["mt2"], task_groups={"mt2": list(MEMBERS)})
+    plan_dict["dataset"].update(task_code=True, episode_length=None)
+    plan_dict["eval"].update(env_type="mw_state")
+    return plan_dict
+
+
+def test_a_group_is_recorded_at_once_and_evaluated_per_task(group_plan, tmp_path):
+    plan = parse_plan(group_plan)
+    assert plan.members("mt2") == MEMBERS and plan.evaluated_tasks() == MEMBERS
+    assert plan.task_spec("mt2").name == "metaworld_reach"
+    store = RunStore(tmp_path)
+    record = record_command(plan, store, "mt2")
+    assert '--tasks=["metaworld_reach", "metaworld_push"]' in record and "--task_code=true" in record
+    assert not any(arg.startswith("--task=") for arg in record)
+    (run,) = [run for run in plan.runs() if run.model == "meat"]
+    commands = run_commands(plan, store, run)
+    assert [name for name in commands if name.startswith("eval")] == [f"eval.{m}" for m in MEMBERS]
+    push = commands["eval.metaworld_push"]
+    assert "--env.task=metaworld-push-v3" in push and "--env.task_code=true" in push
+    assert f"--output_dir={store.run_dir(run) / 'eval.metaworld_push'}" in push
+    assert "--dataset.repo_id=local/mt2" in commands["train"]
+    stages = {stage.name: stage for stage in run_stages(plan, store, run)}
+    assert stages["eval.metaworld_push"].output == store.run_dir(run) / "eval.metaworld_push_info.json"
+
+
+@pytest.mark.parametrize(
+    ("change", "refused"),
+    [
+        ({"task_groups": {"mt2": ["metaworld_reach"]}}, "two or more distinct registry tasks"),
+        (
+            {"task_groups": {"mt2": ["metaworld_reach", "transfer_cube"]}},
+            "MetaWorld tasks (env type mw_state)",
+        ),
+        ({"task_groups": {"insertion": MEMBERS}, "tasks": ["insertion"]}, "a group's name is not a registry"),
+        ({"tasks": ["mt3"]}, "neither a task of"),
+    ],
+    ids=["one-task", "not-metaworld", "name-clash", "unknown"],
+)
+def test_bad_groups_are_refused_by_field(group_plan, change, refused):
+    group_plan.update(change)
+    with pytest.raises(PlanError, match="task_groups|tasks") as raised:
+        parse_plan(group_plan)
+    assert refused in str(raised.value)
+
+
+def test_a_task_code_is_for_metaworld_tasks(plan_dict):
+    plan_dict["dataset"]["task_code"] = True
+    with pytest.raises(PlanError, match="dataset.task_code"):
+        parse_plan(plan_dict)
+
+
+def test_results_per_task_and_pooled(group_plan, tmp_path, fake_clis, quiet):
+    plan = parse_plan(group_plan)
+    statuses = execute_plan(plan, tmp_path, executor=quiet(fake_clis(rewards=[1.0, 0.0, 0.0, 1.0])))
+    assert all(status.done for status in statuses.values()), statuses
+    results = aggregate_plan(plan, tmp_path, n_boot=200)
+    assert list(results.tasks) == [*MEMBERS, "mt2"]
+    for member in MEMBERS:
+        table = results.tasks[member].table1["meat"].table
+        assert table.n_episodes == [4] and table.columns["Success"].mean == 50.0
+    pooled = results.tasks["mt2"].table1["meat"].table
+    assert pooled.n_episodes == [8] and pooled.columns["Success"].mean == 50.0
+    assert results.stage_task("mt2") == "metaworld_reach"
+    text = results_markdown(results, "tiny")
+    assert "## mt2: its tasks' episodes pooled" in text and "## metaworld_push" in text
