@@ -95,6 +95,17 @@ def _innermost_message(error: BaseException) -> str:
     return re.sub(r"`([A-Za-z_][\w.]*)`", r"--\1", text.splitlines()[0]).replace(" for ", " of ", 1)
 
 
+def _yaml_message(error: BaseException) -> str:
+    """What a value draccus cannot read as YAML says: the value, what is wrong, and how to quote it."""
+    mark = getattr(error, "problem_mark", None)
+    value = getattr(mark, "buffer", "").rstrip("\0") if mark is not None else ""
+    problem = getattr(error, "problem", None) or str(error).splitlines()[0]
+    return (
+        f"the value {value!r} is not valid YAML ({problem}); quote an item that starts with *, &, ! or %, "
+        "e.g. \"['*/meat/*']\""
+    )
+
+
 @dataclass(frozen=True)
 class Command(Generic[Config]):
     """A command: its name, its config dataclass, what it does with a parsed config, and its help text.
@@ -123,12 +134,16 @@ class Command(Generic[Config]):
 
     def parse(self, argv: Sequence[str]) -> Config:
         """The config the flags describe; `CommandError` naming the flag when they describe none."""
+        import yaml  # noqa: PLC0415 - draccus's own dependency
         from draccus.utils import DraccusException  # noqa: PLC0415
 
         try:
             return self.parser().parse_args(list(argv))
         except (DraccusException, argparse.ArgumentError, ValueError, TypeError, OSError) as error:
             raise CommandError(_innermost_message(error)) from error
+        except yaml.YAMLError as error:
+            # draccus reads a list or mapping value as YAML: `--only=[*/meat/*]` starts an alias there.
+            raise CommandError(_yaml_message(error)) from error
 
     def main(self, argv: Sequence[str] | None = None) -> int:
         argv = sys.argv[1:] if argv is None else list(argv)

@@ -45,6 +45,18 @@ def test_dry_run_prints_the_selected_commands_and_writes_nothing(tmp_path, capsy
     assert not out.exists()
 
 
+def test_a_glob_yaml_cannot_read_is_one_line_saying_how_to_quote_it(capsys):
+    plan = f"--plan={PLANS / 'cpu_both_tasks.yaml'}"
+    assert main(["run", plan, "--dry_run=true", "--only=[*/meat/*]"]) == 2  # `*` starts a YAML alias
+    err = capsys.readouterr().err
+    assert err.startswith("lerobot-meat-experiment run: error: the value '[*/meat/*]' is not valid YAML")
+    assert err.count("\n") == 1 and "quote an item that starts with *" in err
+    assert main(["run", plan, "--dry_run=true", "--only=['*/meat/seed_1']"]) == 0
+    printed = capsys.readouterr().out
+    assert "# transfer_cube/meat/seed_1 train" in printed and "# insertion/meat/seed_1 train" in printed
+    assert "/act/" not in printed
+
+
 def test_aggregate_writes_the_results_of_what_exists(tmp_path, plan_dict, write_run, capsys):
     path = tmp_path / "plan.json"
     path.write_text(json.dumps(plan_dict))
