@@ -21,7 +21,8 @@ def test_two_tasks_in_one_dataset_with_their_task_strings(tmp_path):
     root = tmp_path / "mt2"
     tasks = ("metaworld_reach", "metaworld_drawer_close")
     summary = record_metaworld_dataset(MetaworldRecordingConfig(tasks, root, num_episodes=2, task_code=True))
-    assert summary["n_saved"] == 4 and list(summary["per_task"]) == list(tasks)
+    assert summary["n_saved"] == summary["n_success"] == 4 and list(summary["per_task"]) == list(tasks)
+    assert summary["n_episodes"] == sum(t["n_attempts"] for t in summary["per_task"].values()) >= 4
     for task in tasks:
         rate = summary["per_task"][task]["success_rate"]
         assert summary["per_task"][task]["n_saved"] == 2 and 0 < rate <= 1

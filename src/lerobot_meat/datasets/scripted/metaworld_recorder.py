@@ -182,9 +182,15 @@ def record_metaworld_dataset(cfg: MetaworldRecordingConfig) -> dict:
                 "attempts": attempts,
             }
         progress.close()
+        attempts = sum(t["n_attempts"] for t in per_task.values())
+        saved = sum(t["n_saved"] for t in per_task.values())
         summary = {
             "tasks": list(cfg.tasks),
-            "n_saved": sum(t["n_saved"] for t in per_task.values()),
+            # over every task, as the other recorders' summaries count (every success is saved here)
+            "n_episodes": attempts,
+            "n_success": saved,
+            "n_saved": saved,
+            "success_rate": saved / attempts,
             "per_task": per_task,
             "config": {
                 key: str(value) if isinstance(value, Path) else value for key, value in asdict(cfg).items()
