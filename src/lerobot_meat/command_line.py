@@ -91,8 +91,14 @@ def _innermost_message(error: BaseException) -> str:
     text = str(error).strip()
     if not text:
         return type(error).__name__
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    first = lines[0]
+    if first.endswith(":") and len(lines) > 1:  # "Could not decode the value into any of the given types:"
+        first = f"{first} {lines[1]}"
+    if first.startswith("Missing required field(s)"):  # "... for StagesConfig": the class means nothing here
+        first = first.partition(" for ")[0]
     # draccus names a field as `dataset.root`: say it as the flag the user typed.
-    return re.sub(r"`([A-Za-z_][\w.]*)`", r"--\1", text.splitlines()[0]).replace(" for ", " of ", 1)
+    return re.sub(r"`([A-Za-z_][\w.]*)`", r"--\1", first)
 
 
 def _yaml_message(error: BaseException) -> str:
