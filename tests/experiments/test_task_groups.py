@@ -36,6 +36,11 @@ def test_a_group_is_recorded_at_once_and_evaluated_per_task(group_plan, tmp_path
     assert "--env.task=metaworld-push-v3" in push and "--env.task_code=true" in push
     assert f"--output_dir={store.run_dir(run) / 'eval.metaworld_push'}" in push
     assert "--dataset.repo_id=local/mt2" in commands["train"]
+    # routing by task: the recorder gives task i of the group the task index i
+    assert commands["routing"][-2:] == [
+        "--dataset.phase_column=task_index",
+        '--dataset.phase_names=["metaworld_reach", "metaworld_push"]',
+    ]
     stages = {stage.name: stage for stage in run_stages(plan, store, run)}
     assert stages["eval.metaworld_push"].output == store.run_dir(run) / "eval.metaworld_push_info.json"
 

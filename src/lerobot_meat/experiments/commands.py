@@ -242,6 +242,9 @@ def routing_command(plan: Plan, store: RunStore, run: Run) -> list[str]:
     ]
     if routing.max_steps is not None:
         cmd.append(f"--max_steps={routing.max_steps}")
+    members = plan.members(run.task)
+    if members != [run.task]:  # a group's frames labelled by their task: usage by task, expert-task NMI
+        cmd += ["--dataset.phase_column=task_index", f"--dataset.phase_names={flag_value(members)}"]
     return cmd
 
 

@@ -33,6 +33,8 @@ def test_two_tasks_in_one_dataset_with_their_task_strings(tmp_path):
     assert sorted(dataset.meta.tasks.index) == sorted(instructions)
     first, last = dataset[0], dataset[dataset.num_frames - 1]
     assert first["task"] == instructions[0] and last["task"] == instructions[1]
+    # task i of --tasks is task index i (the harness labels routing by task with it)
+    assert first["task_index"].item() == 0 and last["task_index"].item() == 1
     # the features are the env's: a checkpoint trained here runs under --env.type=mw_state unchanged
     env_features = MetaworldStateEnvConfig(task=get_task(tasks[0]).gym_id, task_code=True).features
     assert tuple(first["observation.environment_state"].shape) == env_features["environment_state"].shape
