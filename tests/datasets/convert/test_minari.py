@@ -173,7 +173,7 @@ def test_the_command_finds_the_id_under_minari_root_or_takes_a_dataset_folder(tm
     out = capsys.readouterr().out
     assert json.loads(out[: out.rindex("}") + 1])["frames"] == 8
     assert main(["--format=minari", f"--source={root / DATASET_ID}", f"--dataset.root={tmp_path / 'b'}",
-                 "--progress=false", "--task=open the microwave"]) == 0  # fmt: skip
+                 "--progress=false", "--dataset.single_task=open the microwave"]) == 0  # fmt: skip
     assert load(tmp_path / "b").meta.total_episodes == 2
 
 

@@ -22,6 +22,8 @@ class ConvertDatasetConfig(DatasetRecordConfig):
 
     num_episodes: int | None = None  # convert only the first N episodes of --source (default: all)
     video: bool = False  # store the cameras as videos rather than images
+    # the task string of every frame, as lerobot-record's (default: the source's folder name)
+    single_task: str | None = None
 
 
 @dataclass
@@ -33,7 +35,6 @@ class ConvertConfig:
     cameras: list[str] | None = None  # the cameras to keep, in order (default: all); '[]' keeps none
     image_height: int | None = None  # resize every camera (with --image_width)
     image_width: int | None = None
-    task: str | None = None  # the task string of every frame (default: the source's folder name)
     filter_key: str | None = None  # convert only a file's named subset (robomimic: train, valid)
     environment_state: bool = True  # write observation.environment_state (robomimic: its `object` state)
     minari_root: Path | None = None  # where a minari dataset id is looked up (default: $MINARI_DATASETS_PATH)
@@ -59,7 +60,7 @@ class ConvertConfig:
             cameras=None if self.cameras is None else tuple(self.cameras),
             image_size=size,
             fps=self.fps,
-            task=self.task,
+            task=self.dataset.single_task,
             max_episodes=self.dataset.num_episodes,
             filter_key=self.filter_key,
             environment_state=self.environment_state,
