@@ -85,3 +85,22 @@ def test_results_per_task_and_pooled(group_plan, tmp_path, fake_clis, quiet):
     assert results.stage_task("mt2") == "metaworld_reach"
     text = results_markdown(results, "tiny")
     assert "## mt2: its tasks' episodes pooled" in text and "## metaworld_push" in text
+
+
+def test_seeds_needed_for_a_group_and_for_one_of_its_tasks(group_plan, tmp_path, fake_clis, quiet, capsys):
+    import json
+
+    from lerobot_meat.experiments.cli import main
+
+    group_plan["seeds"] = [0, 1]
+    plan = parse_plan(group_plan)
+    execute_plan(plan, tmp_path, executor=quiet(fake_clis(rewards=[1.0, 0.0, 0.0, 1.0])))
+    plan_file = tmp_path / "plan.yaml"
+    plan_file.write_text(json.dumps(group_plan))
+    for task, episodes in (("mt2", 8), ("metaworld_push", 4)):
+        capsys.readouterr()
+        assert main(["seeds", f"--plan={plan_file}", f"--output_dir={tmp_path}", f"--task={task}"]) == 0
+        assert f"{episodes} episodes" in capsys.readouterr().out
+    assert (
+        main(["seeds", f"--plan={plan_file}", f"--output_dir={tmp_path}", "--task=metaworld_door_open"]) == 2
+    )

@@ -191,14 +191,15 @@ def plan_rates(config: SeedsConfig) -> tuple[dict[str, list[float]], int, list[t
     """Per-seed final-stage rates (fractions) of the plan's finished runs, the episodes per seed, and the
     plan's comparisons among the models that have rates."""
     from lerobot_meat.experiments.aggregate import aggregate_plan
-    from lerobot_meat.tasks import TASKS
 
     plan = read_plan(config)
     task = config.task or plan.tasks[0]
-    if task not in plan.tasks:
-        raise CommandError(f"--task {task} is not one of the plan's tasks {plan.tasks}")
+    known = list(dict.fromkeys([*plan.tasks, *plan.evaluated_tasks()]))  # a task group's tasks too
+    if task not in known:
+        raise CommandError(f"--task {task} is not one of the plan's tasks {known}")
     results = aggregate_plan(plan, config.output_dir).tasks[task]
-    final = next(c for c, stage in TASKS[task].table_columns.items() if stage == TASKS[task].max_stage)
+    spec = plan.task_spec(task)
+    final = next(c for c, stage in spec.table_columns.items() if stage == spec.max_stage)
     rates = {m: [r / 100 for r in row.table.columns[final].per_run] for m, row in results.table1.items()}
     sizes = {n for row in results.table1.values() for n in row.table.n_episodes}
     episodes = config.episodes or (sizes.pop() if len(sizes) == 1 else plan.eval.n_episodes)
