@@ -50,7 +50,7 @@ def expert_row(task: str, episodes: int, seed: int) -> ExpertRow:
     from lerobot_meat.datasets.scripted.metaworld_recorder import run_expert
     from lerobot_meat.envs.metaworld_state import MetaworldStateEnv
 
-    env = MetaworldStateEnv(task, render_mode=None)
+    env = MetaworldStateEnv(task)
     lengths, steps, start = [], 0, time.perf_counter()
     try:
         for i in range(episodes):

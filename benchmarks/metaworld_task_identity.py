@@ -60,7 +60,7 @@ def expert_frames(task: str, seeds: range) -> tuple[np.ndarray, np.ndarray]:
     """(frames, 39) observations of the expert's episodes, and (frames,) bool: first frame of an episode."""
     from lerobot_meat.envs.metaworld_state import MetaworldStateEnv, expert_policy
 
-    env = MetaworldStateEnv(task, render_mode=None)
+    env = MetaworldStateEnv(task)
     policy = expert_policy(env.env_name)
     frames, first = [], []
     try:

@@ -30,7 +30,7 @@ def test_the_registry_holds_mt10_in_order_with_lerobots_task_names():
 
 
 def test_observations_are_lerobots_keys_with_the_state_metaworld_observes():
-    env = MetaworldStateEnv("metaworld_push", render_mode=None)
+    env = MetaworldStateEnv("metaworld_push")
     observation, info = env.reset(seed=3)
     assert set(observation) == {"agent_pos", "environment_state"} and not info["is_success"]
     raw = env.metaworld_observation
@@ -48,7 +48,7 @@ def test_observations_are_lerobots_keys_with_the_state_metaworld_observes():
 
 
 def test_the_task_code_follows_the_state():
-    env = MetaworldStateEnv("metaworld_drawer_open", task_code=True, render_mode=None)
+    env = MetaworldStateEnv("metaworld_drawer_open", task_code=True)
     observation, _ = env.reset(seed=0)
     assert observation["environment_state"].shape == (45,)
     assert observation["environment_state"][35:].tolist() == list(
@@ -58,7 +58,7 @@ def test_the_task_code_follows_the_state():
 
 
 def test_the_expert_succeeds_and_success_is_the_reward_stage():
-    env = MetaworldStateEnv("metaworld_reach", render_mode=None)
+    env = MetaworldStateEnv("metaworld_reach")
     env.reset(seed=1)
     policy = expert_policy(env.env_name)
     rewards, successes = [], []
@@ -103,12 +103,12 @@ def test_the_config_builds_features_and_the_gym_env():
 def test_a_seed_fixes_the_layout_which_metaworlds_own_reset_does_not():
     """MetaWorld's `reset(seed)` ignores the seed (LeRobot's env then draws layouts from NumPy's global
     generator); this env's seeded reset fixes the layout, in any instance."""
-    theirs = make_metaworld_env("push-v3", render_mode=None)
+    theirs = make_metaworld_env("push-v3")
     theirs.seeded_rand_vec = False  # MetaWorld's default, which LeRobot's env keeps
     first, _ = theirs.reset(seed=11)
     second, _ = theirs.reset(seed=11)
     assert not np.allclose(first[-3:], second[-3:])
-    ours, again = (MetaworldStateEnv("metaworld_push", render_mode=None) for _ in range(2))
+    ours, again = (MetaworldStateEnv("metaworld_push") for _ in range(2))
     first, _ = ours.reset(seed=11)
     ours.reset(seed=12)
     second, _ = again.reset(seed=11)

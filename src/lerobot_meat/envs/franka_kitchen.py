@@ -41,6 +41,8 @@ try:
     import mujoco
     from gymnasium_robotics.envs.franka_kitchen.franka_env import DEFAULT_CAMERA_CONFIG
     from gymnasium_robotics.envs.franka_kitchen.kitchen_env import KitchenEnv
+
+    from lerobot_meat.envs.rendering import OffscreenRenderer
 except ImportError as error:
     raise missing_extra("kitchen", error) from error
 
@@ -54,18 +56,11 @@ def check_tasks(tasks) -> tuple[str, ...]:
     return kitchen_subtasks(tasks, "tasks_to_complete")
 
 
-class KitchenRenderer:
-    """Renders the kitchen's cameras at one size with the fast settings (an offscreen buffer of that size)."""
+class KitchenRenderer(OffscreenRenderer):
+    """The kitchen's cameras at one size, fast; "overview" is the env's own free camera."""
 
     def __init__(self, model, height: int, width: int, shadows: bool = False):
-        # The offscreen buffer is allocated with the context: size it to the frames before creating it.
-        model.vis.global_.offwidth = max(width, 1)
-        model.vis.global_.offheight = max(height, 1)
-        model.vis.quality.offsamples = 0
-        self.renderer = mujoco.Renderer(model, height=height, width=width)
-        flags = self.renderer.scene.flags
-        flags[mujoco.mjtRndFlag.mjRND_SHADOW] = shadows
-        flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = shadows
+        super().__init__(model, height, width, shadows)
         self.free_camera = mujoco.MjvCamera()
         mujoco.mjv_defaultFreeCamera(model, self.free_camera)
         for key, value in DEFAULT_CAMERA_CONFIG.items():
@@ -76,11 +71,7 @@ class KitchenRenderer:
 
     def render(self, data, camera: str) -> np.ndarray:
         """(H, W, 3) uint8 frame of `camera` ("overview" is the env's free camera)."""
-        self.renderer.update_scene(data, camera=self.free_camera if camera == "overview" else camera)
-        return self.renderer.render().copy()
-
-    def close(self) -> None:
-        self.renderer.close()
+        return super().render(data, self.free_camera if camera == "overview" else camera)
 
 
 class FrankaKitchenEnv(Env):

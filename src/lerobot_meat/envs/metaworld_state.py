@@ -35,6 +35,8 @@ from lerobot_meat.tasks import METAWORLD_STATE_SIZE, METAWORLD_TASKS, get_task, 
 try:
     import metaworld
     from metaworld.policies import ENV_POLICY_MAP
+
+    from lerobot_meat.envs.rendering import OffscreenRenderer
 except ImportError as error:
     raise missing_extra("metaworld", error) from error
 
@@ -44,18 +46,16 @@ CORNER2_POSITION = (0.75, 0.075, 0.7)
 BENCHMARK_SEED = 42  # LeRobot's `MT1(task, seed=42)`: which train task (object and goal ranges) is used
 
 
-def make_metaworld_env(env_name: str, render_mode: str | None, width: int = 480, height: int = 480):
-    """MetaWorld's env of `env_name` ("push-v3") set up as LeRobot's metaworld env sets it up, its layouts
-    drawn from its own generator (`env.seed(seed)` fixes the next ones)."""
+def make_metaworld_env(env_name: str):
+    """MetaWorld's env of `env_name` ("push-v3") set up as LeRobot's metaworld env sets it up (its corner2
+    camera moved as LeRobot moves it), its layouts drawn from its own generator (`env.seed(seed)` fixes the
+    next ones). It renders nothing itself: `MetaworldStateEnv` renders with `OffscreenRenderer`."""
     if env_name not in METAWORLD_TASKS:
         raise ValueError(f"MetaWorld task must be one of {list(METAWORLD_TASKS)}, got {env_name!r}")
     benchmark = metaworld.MT1(env_name, seed=BENCHMARK_SEED)
-    camera = CAMERA if render_mode else None
-    env = benchmark.train_classes[env_name](render_mode=render_mode, camera_name=camera, width=width,
-                                            height=height)  # fmt: skip
+    env = benchmark.train_classes[env_name]()
     env.set_task(benchmark.train_tasks[0])
-    if render_mode:
-        env.model.cam_pos[2] = CORNER2_POSITION
+    env.model.cam_pos[env.model.camera(CAMERA).id] = CORNER2_POSITION
     env.reset()
     env._freeze_rand_vec = False  # noqa: SLF001 - as LeRobot's env: a new goal and object layout per reset
     env.seeded_rand_vec = True  # drawn from the env's generator, which a seeded reset seeds
@@ -97,12 +97,8 @@ class MetaworldStateEnv(Env):
         self.render_mode = render_mode
         self.env_name = spec.gym_id.removeprefix("metaworld-")
         self.code = np.asarray(metaworld_task_code(spec.gym_id)) if task_code else np.zeros(0)
-        # One MuJoCo renderer renders at one size: the observed frames' if any camera is, else the videos'.
-        if self.cameras:
-            width, height = observation_width, observation_height
-        else:
-            width, height = visualization_width, visualization_height
-        self._env = make_metaworld_env(self.env_name, render_mode, width, height)
+        self._env = make_metaworld_env(self.env_name)
+        self._renderers: dict[tuple[int, int], OffscreenRenderer] = {}
         self.action_space = spaces.Box(-1.0, 1.0, (spec.action_size,), dtype=np.float32)
         observation_spaces = {
             "agent_pos": spaces.Box(-np.inf, np.inf, (spec.state_size,), dtype=np.float64),
@@ -128,7 +124,7 @@ class MetaworldStateEnv(Env):
         if self.with_environment_state:
             observation["environment_state"] = np.concatenate([raw[METAWORLD_STATE_SIZE:], self.code])
         if self.cameras:
-            observation["pixels"] = {CAMERA: self.render()}
+            observation["pixels"] = {CAMERA: self._frame(self.observation_height, self.observation_width)}
         return observation
 
     def reset(self, seed: int | None = None, options: dict | None = None):
@@ -146,11 +142,21 @@ class MetaworldStateEnv(Env):
         info = {**info, "is_success": self._succeeded, "shaped_reward": float(shaped_reward)}
         return self._observation(raw), float(self._succeeded), self._succeeded, bool(truncated), info
 
+    def _frame(self, height: int, width: int) -> np.ndarray:
+        """The corner2 camera at this size, the right way up (its frames are flipped, as LeRobot notes)."""
+        if (height, width) not in self._renderers:
+            self._renderers[(height, width)] = OffscreenRenderer(self._env.model, height, width)
+        frame = self._renderers[(height, width)].render(self._env.data, CAMERA)
+        return np.flip(frame, (0, 1)).copy()
+
     def render(self) -> np.ndarray:
-        """The corner2 camera, the right way up (MetaWorld's frames of it are flipped, as LeRobot notes)."""
-        return np.flip(self._env.render(), (0, 1)).copy()
+        """The corner2 camera at the visualization size (eval videos)."""
+        return self._frame(self.visualization_height, self.visualization_width)
 
     def close(self):
+        for renderer in self._renderers.values():
+            renderer.close()
+        self._renderers.clear()
         self._env.close()
 
 

@@ -138,7 +138,6 @@ def record_metaworld_dataset(cfg: MetaworldRecordingConfig) -> dict:
                 observation_width=observation.image_width,
                 environment_state=True,
                 task_code=cfg.task_code,
-                render_mode="rgb_array" if observation.cameras else None,
             )
             instruction = get_task(task).instruction
             attempts, saved, lengths = [], 0, []
