@@ -50,8 +50,7 @@ def fake_cli(name: str, argv: list[str]) -> int:
     if "policy.no_such_field" in args:
         print("draccus.utils.ParsingError: no field 'no_such_field' in ACTConfig", file=sys.stderr)
         return 1
-    output = Path(args.get("dataset.root") if name == "lerobot-meat-scripted" else
-                  args.get("output_dir") or args["output-dir"])  # fmt: skip
+    output = Path(args["dataset.root"] if name == "lerobot-meat-scripted" else args["output_dir"])
     guarded = output.parent / f"{output.name}.writer" if name == "lerobot-meat-scripted" else output.parent
     guarded.mkdir(parents=True, exist_ok=True)
     writer = os.open(guarded / ".writer", os.O_RDWR | os.O_CREAT)
