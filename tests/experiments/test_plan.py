@@ -21,7 +21,9 @@ from lerobot_meat.experiments.plan import (
 PLANS = Path(__file__).resolve().parents[2] / "examples" / "plans"
 COMMITTED_PLANS = sorted(PLANS.glob("*.yaml"))
 # The plans of other questions than the four-model comparison.
-OTHER_PLANS = {"cpu_upcycling.yaml", "cpu_vision_pilot.yaml", "cpu_metaworld_pilot.yaml"}  # a cost pilot
+# cpu_metaworld_pilot is a one-seed cost pilot; cpu_metaworld_task_count two models across task counts
+OTHER_PLANS = {"cpu_upcycling.yaml", "cpu_vision_pilot.yaml", "cpu_metaworld_pilot.yaml",
+               "cpu_metaworld_task_count.yaml"}  # fmt: skip
 COMPARISON_PLANS = [path for path in COMMITTED_PLANS if path.name not in OTHER_PLANS]
 
 
@@ -379,3 +381,17 @@ def test_the_executor_section_defaults_to_local_and_is_checked(plan_dict):
     plan_dict["executor"] = {"type": "ray", "max_parallel": 0}
     with pytest.raises(PlanError, match="'executor.max_parallel' must be >= 1"):
         parse_plan(plan_dict)
+
+
+def test_the_metaworld_task_count_sweep_shares_every_setting_with_mt10():
+    """The sweep's 1 and 4 tasks and MT10's 10 are one comparison: the same settings, MEAT and dense ACT."""
+    sweep = load_plan(PLANS / "cpu_metaworld_task_count.yaml")
+    mt10 = load_plan(PLANS / "cpu_metaworld_mt10.yaml")
+    assert set(sweep.models) == {"meat", "dense_act"} and ("meat", "dense_act") in sweep.comparison_pairs()
+    assert all(sweep.models[name] == mt10.models[name] for name in sweep.models)
+    sections = ("train", "eval", "dataset", "observation", "chunk_error", "routing", "seeds", "policy_flags")
+    for section in sections:
+        assert getattr(sweep, section) == getattr(mt10, section), section
+    assert [len(sweep.members(task)) for task in sweep.tasks] == [1, 4]
+    assert len(mt10.members("mt10")) == 10 and set(sweep.evaluated_tasks()) <= set(mt10.evaluated_tasks())
+    assert sweep.dataset.task_code and mt10.eval.env_type == "mw_state"
