@@ -1,11 +1,13 @@
 """MEATConfig defaults, validation and LeRobot's plugin discovery."""
 
+import dataclasses
 import subprocess
 import sys
 import textwrap
 
 import pytest
 from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.policies.act.configuration_act import ACTConfig
 
 from lerobot_meat import MEATConfig, MEATPolicy, parameter_counts
 
@@ -80,3 +82,14 @@ def test_lerobot_discovers_the_plugin_in_a_fresh_interpreter():
         "lerobot_meat.configuration_meat", "MEATConfig", "MEATPolicy",
         "lerobot_meat.envs.configs", "AlohaFastEnvConfig",
     ]  # fmt: skip
+
+
+def test_every_act_field_is_a_meat_field_with_acts_optimizer_preset():
+    """What an ACT user sets works on MEAT: each ACTConfig field of the installed LeRobot line (0.7's
+    `optimizer_fused` included), and the optimizer ACT builds from them."""
+    act_fields = {f.name for f in dataclasses.fields(ACTConfig)}
+    assert act_fields <= {f.name for f in dataclasses.fields(MEATConfig)}
+    changed = {"optimizer_lr": 3e-4, "optimizer_weight_decay": 0.02}
+    if "optimizer_fused" in act_fields:  # LeRobot 0.7's fused AdamW switch
+        changed["optimizer_fused"] = False
+    assert MEATConfig(**changed).get_optimizer_preset() == ACTConfig(**changed).get_optimizer_preset()
