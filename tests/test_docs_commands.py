@@ -112,6 +112,8 @@ def doc_commands(path: Path, text: str | None = None) -> list[DocCommand]:
 def _policy_server_flags(args: list[str]) -> str | None:
     """`lerobot-meat-policy-server` runs LeRobot 0.4's draccus `serve`: its flags are `PolicyServerConfig`'s
     fields. LeRobot 0.7 has no such server (the command says so): there only the flag form is checked."""
+    if malformed := _malformed(args):
+        return malformed
     try:
         from lerobot.async_inference.configs import PolicyServerConfig
     except ModuleNotFoundError:  # LeRobot 0.7
@@ -131,13 +133,18 @@ def lab_command(script: str):
     return module.COMMAND
 
 
+def _malformed(args: list[str]) -> str | None:
+    """The words that are not `--name=value`, as an error, or None."""
+    malformed = [arg for arg in args if not (arg.startswith("--") and "=" in arg)]
+    return f"not --field=value: {' '.join(malformed)}" if malformed else None
+
+
 def _flag_errors(config_class: type, args: list[str]) -> str | None:
     from lerobot_meat.experiments.flag_fields import FieldError, check_path, flag_path, flag_types
 
     args = [arg for arg in args if arg not in ("-h", "--help")]
-    malformed = [arg for arg in args if not (arg.startswith("--") and "=" in arg)]
-    if malformed:
-        return f"not --field=value: {' '.join(malformed)}"
+    if malformed := _malformed(args):
+        return malformed
     chosen = flag_types(args)
     for arg in args:
         try:

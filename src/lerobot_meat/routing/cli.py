@@ -25,7 +25,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from lerobot.envs.configs import AlohaEnv, EnvConfig
+from lerobot.envs.configs import EnvConfig
 
 import lerobot_meat.envs.configs  # noqa: F401 - registers the lab's env types (--env.type=aloha_fast, ...)
 from lerobot_meat.command_line import Command, CommandError, PhasedDatasetConfig, PolicyPathConfig
@@ -39,7 +39,8 @@ VIDEO_BACKENDS = ("pyav", "torchcodec", "video_reader")
 
 def default_env() -> EnvConfig:
     """The env of `--source=env` when no `--env.type` is given: gym-aloha's transfer-cube task."""
-    return AlohaEnv(task=TASKS["transfer_cube"].gym_id)
+    # By its registry name: LeRobot 0.4 calls the class AlohaEnv, 0.7 AlohaEnvConfig.
+    return EnvConfig.get_choice_class("aloha")(task=TASKS["transfer_cube"].gym_id)
 
 
 @dataclass
@@ -53,6 +54,11 @@ class RoutingDatasetConfig(PhasedDatasetConfig):
     video_backend: str | None = None  # video decoder of a dataset with videos: pyav or torchcodec
 
     def __post_init__(self) -> None:
+        if self.gripper_phases and (self.phase_column or self.phase_names):
+            raise ValueError(
+                "--dataset.gripper_phases=true labels and names the phases by the grasp cycles: leave out "
+                "--dataset.phase_column and --dataset.phase_names"
+            )
         if self.video_backend is not None and self.video_backend not in VIDEO_BACKENDS:
             raise ValueError(
                 f"--dataset.video_backend must be one of {list(VIDEO_BACKENDS)}, got {self.video_backend!r}"
