@@ -90,7 +90,7 @@ def test_a_bad_flag_is_one_line_naming_it_before_any_timing(monkeypatch, capsys,
 def test_cuda_without_a_gpu_is_refused_at_the_command_line(monkeypatch, tmp_path, capsys):
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     assert main(["--quick=true", "--device=cuda", f"--output_dir={tmp_path / 'out'}"]) == 2
-    assert "--device 'cuda': CUDA is not available" in capsys.readouterr().err
+    assert "--device=cuda: CUDA is not available" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
 
 

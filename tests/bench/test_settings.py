@@ -15,7 +15,7 @@ def test_unknown_device_is_refused_with_the_allowed_values(device):
 def test_cuda_index_beyond_the_visible_devices_is_refused(monkeypatch):
     monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
     monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
-    with pytest.raises(ValueError, match=r"device 'cuda:3': there are only 1 CUDA device"):
+    with pytest.raises(ValueError, match=r"--device=cuda:3: there are only 1 CUDA device"):
         BenchmarkSettings(device="cuda:3")
     assert BenchmarkSettings(device="cuda:0").device == "cuda:0"
 

@@ -81,7 +81,8 @@ def test_the_cli_adds_trials_by_stage_name_and_reports(tmp_path, capsys):
     (named / "table4.md").write_text(before)
     bad = {
         "--stage must be a number or one of ['start', 'locate_1'": [*add, "--stage=fly"],
-        "efforts must each be 1..5": [*add, "--stage=put_1", "--efforts=[9]"],
+        "--efforts must each be 1..5": [*add, "--stage=put_1", "--efforts=[9]"],
+        "--stage must be 0..6 for lite6_chopsticks": [*add, "--stage=7"],
         "--task must be one of ['lite6_chopsticks'": ["add", f"--log={log}", "--task=transfer_cube",
                                                        "--model=M", "--stage=1"],
         "--table must be one of ['table4', 'table5', 'efforts']": ["report", f"--log={log}", "--table=t9"],

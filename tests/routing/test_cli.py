@@ -46,6 +46,11 @@ def test_env_flags_parse_into_the_env_types_config_as_lerobot_eval_parses_them()
         "--env.* flags apply to --source=env only": ["--dataset.root=d", "--env.type=aloha_fast"],
         "--source=dataset needs --dataset.root": ["--source=dataset"],
         "--dataset.video_backend must be one of": ["--dataset.root=d", "--dataset.video_backend=ffmpeg"],
+        "--dataset.gripper_phases=true labels and names the phases by the grasp cycles": [
+            "--dataset.root=d",
+            "--dataset.gripper_phases=true",
+            "--dataset.phase_column=phase_index",
+        ],
     }
     for expected, argv in refused.items():
         with pytest.raises(CommandError, match=re.escape(expected)):

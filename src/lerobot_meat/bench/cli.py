@@ -107,7 +107,7 @@ def benchmark(config: BenchConfig) -> None:
     except DiffusionUnavailableError as error:
         raise CommandError(str(error)) from error
     if config.output_dir is not None and Path(config.output_dir).is_file():
-        raise CommandError(f"--output_dir {config.output_dir} is a file, not a directory")
+        raise CommandError(f"--output_dir={config.output_dir} is a file, not a directory")
     run = run_benchmark(settings)
     verdicts = evaluate_targets(run, config.targets())
     report = markdown_report(run, verdicts)

@@ -140,10 +140,10 @@ class BenchmarkSettings:
             raise ValueError(allowed)
         if device.type == "cuda":
             if not torch.cuda.is_available():
-                raise ValueError(f"--device {self.device!r}: CUDA is not available here; use --device=cpu")
+                raise ValueError(f"--device={self.device}: CUDA is not available here; use --device=cpu")
             if device.index is not None and device.index >= torch.cuda.device_count():
                 raise ValueError(
-                    f"--device {self.device!r}: there are only {torch.cuda.device_count()} CUDA device(s)"
+                    f"--device={self.device}: there are only {torch.cuda.device_count()} CUDA device(s)"
                 )
 
     @property

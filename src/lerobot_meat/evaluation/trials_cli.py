@@ -62,7 +62,11 @@ class AddTrialConfig(TrialLogConfig):
         self.trial()  # the trial checks its stage and efforts: a bad one is refused before the log is touched
 
     def trial(self) -> Trial:
-        return Trial(self.task, self.model, parse_stage(self.task, str(self.stage)), self.seed, self.efforts)
+        stage = parse_stage(self.task, str(self.stage))
+        try:
+            return Trial(self.task, self.model, stage, self.seed, self.efforts)
+        except ValueError as error:  # "stage must ..." or "efforts must ...": the task is checked above
+            raise ValueError(f"--{error}") from error
 
 
 @dataclass

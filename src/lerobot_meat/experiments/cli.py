@@ -196,7 +196,7 @@ def plan_rates(config: SeedsConfig) -> tuple[dict[str, list[float]], int, list[t
     task = config.task or plan.tasks[0]
     known = list(dict.fromkeys([*plan.tasks, *plan.evaluated_tasks()]))  # a task group's tasks too
     if task not in known:
-        raise CommandError(f"--task {task} is not one of the plan's tasks {known}")
+        raise CommandError(f"--task={task} is not one of the plan's tasks {known}")
     results = aggregate_plan(plan, config.output_dir).tasks[task]
     spec = plan.task_spec(task)
     final = next(c for c, stage in spec.table_columns.items() if stage == spec.max_stage)

@@ -116,7 +116,7 @@ def test_a_bad_ray_address_fails_fast_with_a_clear_message(tmp_path, fake_plan, 
     argv = ["run", f"--plan={fake_plan}", "--executor.type=ray", f"--output_dir={out}"]
     assert main([*argv, f"--executor.ray_address=127.0.0.1:{port}"]) == 2
     assert time.monotonic() - start < 15
-    assert f"no Ray cluster answers at --executor.ray_address '127.0.0.1:{port}'" in capsys.readouterr().err
+    assert f"no Ray cluster answers at --executor.ray_address=127.0.0.1:{port} (" in capsys.readouterr().err
     assert main([*argv, "--executor.ray_address=head-node"]) == 2
     assert "is not an address: give HOST:PORT" in capsys.readouterr().err
     assert list(out.iterdir()) == []
@@ -126,7 +126,7 @@ def test_the_output_dir_must_be_absolute_and_exist(tmp_path, fake_plan, capsys, 
     monkeypatch.chdir(tmp_path)
     argv = ["run", f"--plan={fake_plan}", "--executor.type=ray"]
     assert main([*argv, "--output_dir=relative/out"]) == 2
-    assert "'relative/out' is relative; the Ray executor needs an absolute path on storage" in (
+    assert "--output_dir=relative/out is relative; the Ray executor needs an absolute path" in (
         capsys.readouterr().err
     )
     assert main([*argv, f"--output_dir={tmp_path / 'missing'}"]) == 2

@@ -32,8 +32,9 @@ TASK_CHOICES = (*sorted(SCRIPTS), KITCHEN, *METAWORLD)
 class ScriptedDatasetConfig(DatasetRecordConfig):
     """The LeRobotDataset to write, spelled as lerobot-record spells it."""
 
-    num_episodes: int = 50  # scripted episodes to run (with --only_success=true, fewer may be kept);
-    # MetaWorld: successful episodes per task
+    # scripted episodes to run (with --only_success=true, fewer may be kept); MetaWorld: successful episodes
+    # per task
+    num_episodes: int = 50
 
 
 @dataclass

@@ -85,7 +85,7 @@ def check_address(address: str | None, timeout_s: float = ADDRESS_CHECK_TIMEOUT_
     host, sep, port = host_port.rpartition(":")
     if not sep or not host or not port.isdigit():
         raise ExecutorError(
-            f"--executor.ray_address {address!r} is not an address: give HOST:PORT of the head node "
+            f"--executor.ray_address={address} is not an address: give HOST:PORT of the head node "
             f"(ray start --head prints it), ray://HOST:PORT for Ray Client, 'auto' or 'local'"
         )
     try:
@@ -93,7 +93,7 @@ def check_address(address: str | None, timeout_s: float = ADDRESS_CHECK_TIMEOUT_
             pass
     except OSError as error:
         raise ExecutorError(
-            f"no Ray cluster answers at --executor.ray_address {address!r} ({error}); start one with "
+            f"no Ray cluster answers at --executor.ray_address={address} ({error}); start one with "
             f"`ray start --head` on the head node, or leave --executor.ray_address out to start a local one"
         ) from error
 
@@ -102,12 +102,12 @@ def check_output_dir(root: Path) -> None:
     """The output directory must be an existing absolute path: every worker writes there itself."""
     if not root.is_absolute():
         raise ExecutorError(
-            f"--output_dir {str(root)!r} is relative; the Ray executor needs an absolute path on storage "
+            f"--output_dir={root} is relative; the Ray executor needs an absolute path on storage "
             f"that every node of the cluster mounts at the same place (e.g. /mnt/shared/experiments/<plan>)"
         )
     if not root.is_dir():
         raise ExecutorError(
-            f"--output_dir {str(root)!r} does not exist; create it on the shared storage first (mkdir -p), "
+            f"--output_dir={root} does not exist; create it on the shared storage first (mkdir -p), "
             f"so that a typo in a mount point is not taken for a new, node-local directory"
         )
 
