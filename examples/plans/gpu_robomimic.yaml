@@ -19,8 +19,9 @@
 # 0.29 s Transport (physics alone 0.02 / 0.04 s); reset ~2 s; conversion re-rendering agentview 480x640
 # from states 2.4 / 1.5 frames/s in one thread, writing included.
 # - Conversion: 150 demos x ~500 frames = ~75k frames per task: ~9 h (Tool Hang) / ~14 h (Transport) in
-#   one thread; --num_workers 12-16 on a 16-core machine should bring that near 1 h each if rendering scales
-#   over cores (not measured: the 2 shared cores here showed no gain from 2 workers). Once per task.
+#   one thread; 12-16 workers (dataset.num_workers) on a 16-core machine should bring that near 1 h each if
+#   rendering scales over cores (not measured: the 2 shared cores here showed no gain from 2 workers). Once
+#   per task.
 #   Disk: frames are PNGs in the parquet files, 0.29 MB (Tool Hang) / 0.34 MB (Transport) per 480x640
 #   frame measured here, ~22 / ~25 GB per task: both datasets and the 24 checkpoints fit a 64 GiB disk.
 # - Training: 2 tasks x 4 models x 3 seeds = 24 runs x 16000 steps; at the 0.4-1.2 s/step at batch 32

@@ -2,7 +2,7 @@
 
 Each command (or subcommand) is one typed config dataclass parsed by draccus, as LeRobot's own scripts are:
 dotted groups (`--dataset.root=DIR`, `--policy.path=DIR`), underscores (`--output_dir`, `--batch_size`), lists
-in brackets (`--cameras='[top,front]'`, `--seeds='[0,1,2]'`), booleans with a value (`--overwrite=true`) and a
+in brackets (`--cameras='[top,front]'`, `--efforts='[2,1]'`), booleans with a value (`--overwrite=true`) and a
 whole config from a file (`--config_path=FILE.yaml`, flags on top of it). A config validates itself in
 `__post_init__`; what it refuses there, and what the command refuses later with `CommandError`, ends the
 command with one line on stderr, `<prog>: error: <why>`, and exit status 2.
