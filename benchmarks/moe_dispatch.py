@@ -1,11 +1,11 @@
 """Wall time of one SparseMoE layer per dispatch, eager, at the paper's layer dims.
 
 Inference is a no-grad forward in eval mode; training is forward + backward in train mode (dropout 0, so every
-dispatch computes the same thing). Prints the median of `--reps` timed calls after one warm-up call, per
-dispatch and token count; each dispatch is also checked against "sorted" on the same input.
+dispatch computes the same thing). Prints the median of `--repetitions` timed calls after one warm-up call,
+per dispatch and token count; each dispatch is also checked against "sorted" on the same input.
 
     python benchmarks/moe_dispatch.py            # d=512, ff=3200, 4 experts top-2, T=100,302,3200
-    python benchmarks/moe_dispatch.py --tokens='[100]' --reps=5
+    python benchmarks/moe_dispatch.py --tokens='[100]' --repetitions=5
 """
 
 import statistics
@@ -27,7 +27,7 @@ class MoEDispatchConfig:
     experts: int = 4  # routed experts
     top_k: int = 2  # experts per token
     tokens: list[int] = field(default_factory=lambda: [100, 302, 3200])  # token counts to time
-    reps: int = 3  # timed calls per figure (the median is printed)
+    repetitions: int = 3  # timed calls per figure (the median is printed)
     dispatches: list[str] = field(default_factory=lambda: list(DISPATCHES))  # of moe.DISPATCHES
     train_max_tokens: int = 302  # time training only up to this many tokens
 
@@ -35,8 +35,8 @@ class MoEDispatchConfig:
         unknown = sorted(set(self.dispatches) - set(DISPATCHES))
         if unknown or not self.dispatches:
             raise ValueError(f"--dispatches must be a non-empty subset of {list(DISPATCHES)}, got {unknown}")
-        if self.reps < 1 or not self.tokens or min(self.tokens) < 1:
-            raise ValueError("--reps must be >= 1 and --tokens a non-empty list of positive counts")
+        if self.repetitions < 1 or not self.tokens or min(self.tokens) < 1:
+            raise ValueError("--repetitions must be >= 1 and --tokens a non-empty list of positive counts")
 
 
 def build(dim: int, ff: int, n_experts: int, top_k: int) -> SparseMoE:
@@ -59,7 +59,7 @@ def time_dispatches(config: MoEDispatchConfig) -> None:
     moe = build(config.dim, config.ff, config.experts, config.top_k)
     print(
         f"torch {torch.__version__}, {torch.get_num_threads()} threads; d={config.dim} ff={config.ff} "
-        f"N={config.experts} K={config.top_k}; median of {config.reps} (ms)"
+        f"N={config.experts} K={config.top_k}; median of {config.repetitions} (ms)"
     )
     print(f"{'T':>6} {'dispatch':>9} {'inference':>10} {'training':>10} {'max |diff|':>11}")
     for n_tokens in config.tokens:
@@ -72,12 +72,12 @@ def time_dispatches(config: MoEDispatchConfig) -> None:
             moe.eval()
             with torch.no_grad():
                 diff = (moe(x) - reference).abs().max().item()
-                infer = timed(lambda x=x: moe(x), config.reps)
+                infer = timed(lambda x=x: moe(x), config.repetitions)
             train = "-"
             if n_tokens <= config.train_max_tokens:
                 moe.train()
                 x_grad = x.clone().requires_grad_(True)
-                seconds = timed(lambda x_grad=x_grad: moe(x_grad).sum().backward(), config.reps)
+                seconds = timed(lambda x_grad=x_grad: moe(x_grad).sum().backward(), config.repetitions)
                 moe.zero_grad(set_to_none=True)
                 train = f"{seconds * 1e3:.1f}"
             print(f"{n_tokens:>6} {dispatch:>9} {infer * 1e3:>10.1f} {train:>10} {diff:>11.1e}", flush=True)
