@@ -36,7 +36,9 @@ def test_a_group_is_recorded_at_once_and_evaluated_per_task(group_plan, tmp_path
     assert "--env.task=metaworld-push-v3" in push and "--env.task_code=true" in push
     assert f"--output_dir={store.run_dir(run) / 'eval.metaworld_push'}" in push
     assert "--dataset.repo_id=local/mt2" in commands["train"]
-    # routing by task: the recorder gives task i of the group the task index i
+    # routing by task: the first episode of each task (the recorder writes task 0's, then task 1's), and the
+    # recorder gives task i of the group the task index i
+    assert "--episodes=[0, 2]" in commands["routing"]
     assert commands["routing"][-2:] == [
         "--dataset.phase_column=task_index",
         '--dataset.phase_names=["metaworld_reach", "metaworld_push"]',

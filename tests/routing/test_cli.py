@@ -274,3 +274,15 @@ def test_cli_short_sim_rollout(checkpoints, tmp_path, assert_model_report):
     assert result["source"]["max_rewards"] and len(result["source"]["successes"]) == 1
     rows = (out / "records.csv").read_text().splitlines()
     assert rows[1].split(",")[1:3] == ["0", "0"] and rows[2].split(",")[1:3] == ["0", "5"]
+
+
+def test_episodes_are_a_count_or_a_list_of_dataset_episodes():
+    from lerobot_meat.command_line import CommandError
+    from lerobot_meat.routing.cli import COMMAND
+
+    assert COMMAND.parse(["--policy.path=p", "--dataset.root=d", "--episodes=[0, 50]"]).episodes == [0, 50]
+    assert COMMAND.parse(["--policy.path=p", "--dataset.root=d", "--episodes=3"]).episodes == 3
+    for flags, refused in ((["--source=env", "--episodes=[0,1]"], "dataset episode indices"),
+                           (["--dataset.root=d", "--episodes=[-1]"], "indices >= 0")):  # fmt: skip
+        with pytest.raises(CommandError, match=refused):
+            COMMAND.parse(["--policy.path=p", *flags])

@@ -229,20 +229,25 @@ def eval_command(
 
 def routing_command(plan: Plan, store: RunStore, run: Run) -> list[str]:
     routing = plan.routing
+    members = plan.members(run.task)
+    episodes: int | list[int] = routing.episodes
+    if members != [run.task]:  # the first episodes of each of its tasks (recorded one task after another)
+        per_task = max(1, routing.episodes // len(members))
+        n = plan.dataset.num_episodes
+        episodes = [i * n + j for i in range(len(members)) for j in range(min(per_task, n))]
     cmd = [
         str(bin_dir() / "lerobot-meat-routing"),
         f"--policy.path={store.checkpoint(run)}",
         "--source=dataset",
         f"--dataset.repo_id=local/{run.task}",
         f"--dataset.root={store.dataset_root(run.task)}",
-        f"--episodes={routing.episodes}",
+        f"--episodes={flag_value(episodes)}",
         f"--policy.device={plan.eval.device}",
         f"--output_dir={store.run_dir(run) / 'routing'}",
         "--progress=false",
     ]
     if routing.max_steps is not None:
         cmd.append(f"--max_steps={routing.max_steps}")
-    members = plan.members(run.task)
     if members != [run.task]:  # a group's frames labelled by their task: usage by task, expert-task NMI
         cmd += ["--dataset.phase_column=task_index", f"--dataset.phase_names={flag_value(members)}"]
     return cmd

@@ -74,7 +74,8 @@ class RoutingConfig:
     source: str | None = None  # replay a dataset or roll out an env (default: dataset if one is given)
     dataset: RoutingDatasetConfig = field(default_factory=RoutingDatasetConfig)
     env: EnvConfig = field(default_factory=default_env)  # --source=env: the env, as lerobot-eval's --env.*
-    episodes: int | None = None  # dataset: the first N episodes (default all); env: N rollouts (default 1)
+    # dataset: the first N episodes, or these episodes '[0,50,100]' (default all); env: N rollouts (default 1)
+    episodes: int | list[int] | None = None
     max_steps: int | None = None  # steps (frames) per episode at most; env: overrides --env.episode_length
     batch_size: int = 8  # frames per forward pass in dataset replay
     output_dir: Path = Path("outputs/routing")
@@ -96,9 +97,12 @@ class RoutingConfig:
             raise ValueError("--source=dataset needs --dataset.root and/or --dataset.repo_id")
         if self.source == "dataset" and self.env != default_env():
             raise ValueError("--env.* flags apply to --source=env only")
+        listed = isinstance(self.episodes, list)
+        if listed and (self.source != "dataset" or not self.episodes or min(self.episodes) < 0):
+            raise ValueError(f"a list of --episodes are dataset episode indices >= 0, got {self.episodes}")
         for name in ("episodes", "max_steps", "batch_size", "k", "hidden_samples"):
             value = getattr(self, name)
-            if value is not None and value < 1:
+            if isinstance(value, int) and value < 1:
                 raise ValueError(f"--{name} must be >= 1, got {value}")
         if self.source == "env" and self.max_steps is not None:
             # As `--env.episode_length=<max_steps>` would: the env config's own checks see the value.
