@@ -41,8 +41,11 @@ def phase_usage_rows(records: RoutingRecords) -> list[dict]:
     return rows
 
 
-def plot_phase_usage(rows: list[dict], n_experts: int, path: Path, label: str = "") -> Path:
-    """One heatmap per layer: phases (rows) x experts (columns), each cell the mean top-K share."""
+def plot_phase_usage(
+    rows: list[dict], n_experts: int, path: Path, label: str = "", by: str = "task phase"
+) -> Path:
+    """One heatmap per layer: phases (rows) x experts (columns), each cell the mean top-K share; `by` names
+    what the frames' labels are ("task" when they are a multi-task dataset's task index)."""
     layers = list(dict.fromkeys(row["layer"] for row in rows))
     names = {row["phase"]: row["phase_name"] for row in rows}
     phases = sorted(names)
@@ -64,6 +67,6 @@ def plot_phase_usage(rows: list[dict], n_experts: int, path: Path, label: str = 
         ax.set_xticks(range(n_experts), [f"E{i}" for i in range(n_experts)], fontsize=8)
         ax.set_yticks(range(len(phases)), [names[p] for p in phases] if ax is axes[0][0] else [], fontsize=8)
     fig.colorbar(image, ax=axes[0].tolist(), label="mean top-K share of tokens", shrink=0.9)
-    title = "Expert usage by task phase" + (f" ({label})" if label else "")
+    title = f"Expert usage by {by}" + (f" ({label})" if label else "")
     fig.suptitle(f"{title}; uniform routing: {1 / n_experts:.2f} everywhere", fontsize=10, y=1.04)
     return save_figure(fig, path, bbox_inches="tight")

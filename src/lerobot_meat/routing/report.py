@@ -106,7 +106,8 @@ def write_report(
         if len({row["phase"] for row in usage}) >= 2:  # experts against task phases: the phases must vary
             files.append(write_csv(out / "usage_by_phase.csv", usage))
             files.append(write_json(out / "usage_by_phase.json", usage))
-            files.append(plot_phase_usage(usage, records.n_experts, out / "usage_by_phase.png", label))
+            by = "task" if (source or {}).get("phase_column") == "task_index" else "task phase"
+            files.append(plot_phase_usage(usage, records.n_experts, out / "usage_by_phase.png", label, by))
             figures["usage_by_phase"] = "usage_by_phase.png"
 
     layer = layer or default_layer(records)
