@@ -186,7 +186,7 @@ def plot_error_by_position(models: Mapping[str, Sequence[ChunkErrors]], path: Pa
     for name, runs in models.items():
         mean, low, high = position_bands(runs)
         positions = np.arange(chunk_size)
-        ax.plot(positions, mean, label=f"{name} ({len(runs)} seeds)")
+        ax.plot(positions, mean, label=f"{name} ({len(runs)} seed{'' if len(runs) == 1 else 's'})")
         ax.fill_between(positions, low, high, alpha=0.2)
     for edge in [idx[0] for idx in thirds(chunk_size).values()][1:]:
         ax.axvline(edge - 0.5, color="grey", lw=0.8, ls=":")
