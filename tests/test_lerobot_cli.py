@@ -1,6 +1,8 @@
 """LeRobot's own CLIs on MEAT, as subprocesses: lerobot-train (+ resume), lerobot-eval, torchrun DDP."""
 
+import dataclasses
 import json
+import math
 import os
 import re
 import subprocess
@@ -12,7 +14,7 @@ import torch
 from safetensors.torch import load_file
 
 from helpers import TINY_POLICY_FLAGS, tiny_config, write_tiny_dataset
-from lerobot_meat import MEATPolicy, make_meat_pre_post_processors
+from lerobot_meat import MEATConfig, MEATPolicy, make_meat_pre_post_processors
 from lerobot_meat.compat import tracking_off_flags
 from lerobot_meat.modeling_meat import COLLAPSE_MONITOR_STATE_FILE
 
@@ -242,3 +244,27 @@ def test_lora_fine_tuning_needs_no_target_list_and_its_adapter_evaluates(trained
     )
     info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 1
+
+
+def test_mixed_precision_training_through_the_lines_own_flag(dataset, tmp_path):
+    """bf16 autocast in `lerobot-train` where the installed line has a flag for it (0.7's
+    `--accelerator.mixed_precision`); LeRobot 0.4's training has none, and its autocast path is
+    tests/test_compile.py's bfloat16 test."""
+    from lerobot.configs.train import TrainPipelineConfig
+
+    from lerobot_meat.compat import mixed_precision_flags
+
+    flags = mixed_precision_flags("bf16")
+    has_accelerator = "accelerator" in {f.name for f in dataclasses.fields(TrainPipelineConfig)}
+    assert (flags is not None) == has_accelerator
+    if flags is None:
+        assert "use_amp" in {f.name for f in dataclasses.fields(MEATConfig)}  # accepted, not read in training
+        return
+    out = tmp_path / "bf16"
+    log = run([str(BIN / "lerobot-train"), "--policy.type=meat", *TINY_POLICY_FLAGS,
+               *train_flags(dataset, out, steps=2), *flags], cwd=tmp_path)  # fmt: skip
+    checkpoint = out / "checkpoints" / "000002" / "pretrained_model"
+    train_config = json.loads((checkpoint / "train_config.json").read_text())
+    assert train_config["accelerator"]["mixed_precision"] == "bf16"
+    losses = [float(value) for value in re.findall(r"(?<!\w)loss:(\S+)", log)]
+    assert losses and all(math.isfinite(loss) for loss in losses), log[-2000:]

@@ -53,8 +53,12 @@ Items 1-8 arrived with LeRobot 0.5 / 0.6 and hold on 0.7; items 9-14 are new in 
 14. LeRobot 0.7's env workers get only the gym id and import its namespace (`lerobot_meat`) to register it,
    where 0.4's workers rebuilt the config and read its `gym_id` (item 3): importing `lerobot_meat` registers
    the lab's gym ids when gymnasium is already loaded (so the plugin's import still loads no gymnasium).
+15. Mixed precision in `lerobot-train`: 0.7's `--accelerator.mixed_precision=bf16`; 0.4 has no flag (its
+   `--policy.use_amp` is not read by training), so there it is the policy's own `torch.autocast`
+   (`mixed_precision_flags`).
 """
 
+import dataclasses
 import sys
 from functools import wraps
 from typing import Any
@@ -74,6 +78,16 @@ def tracking_off_flags() -> list[str]:
     from lerobot.configs import default  # noqa: PLC0415 - read only when a command is built
 
     return ["--trackio.enable=false"] if hasattr(default, "TrackioConfig") else ["--wandb.enable=false"]
+
+
+def mixed_precision_flags(dtype: str = "bf16") -> list[str] | None:
+    """The `lerobot-train` flags that train under autocast to `dtype` on the installed LeRobot: 0.7's
+    `--accelerator.mixed_precision`; None on 0.4, whose `lerobot-train` has no such flag (it ignores
+    `--policy.use_amp`), so there mixed precision is the policy's own `torch.autocast`."""
+    from lerobot.configs.train import TrainPipelineConfig  # noqa: PLC0415 - read only when a command is built
+
+    fields = {field.name for field in dataclasses.fields(TrainPipelineConfig)}
+    return [f"--accelerator.mixed_precision={dtype}"] if "accelerator" in fields else None
 
 
 def only_vector_env(envs: dict[str, dict[int, Any]]) -> Any:
