@@ -56,6 +56,8 @@ Items 1-8 arrived with LeRobot 0.5 / 0.6 and hold on 0.7; items 9-14 are new in 
 15. Mixed precision in `lerobot-train`: 0.7's `--accelerator.mixed_precision=bf16`; 0.4 has no flag (its
    `--policy.use_amp` is not read by training), so there it is the policy's own `torch.autocast`
    (`mixed_precision_flags`).
+16. The ALOHA env config class is 0.4's `AlohaEnv` and 0.7's `AlohaEnvConfig`: code that needs it looks it
+   up by its registry name, `EnvConfig.get_choice_class("aloha")` (`routing.cli.default_env`).
 """
 
 import dataclasses
