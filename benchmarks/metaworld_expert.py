@@ -25,7 +25,7 @@ class ExpertConfig:
     tasks: list[str] = field(default_factory=lambda: [metaworld_task_name(name) for name in METAWORLD_TASKS])
     episodes: int = 50  # expert episodes per task
     seed: int = 300000  # episode i uses seed + i: seeds no plan records or evaluates on
-    render_frames: int = 20  # 480x480 corner2 frames timed on the first task (0: none)
+    render_frames: int = 20  # 480x480 corner2 frames timed on the first task, by each renderer (0: none)
     output_dir: Path | None = None  # metaworld_expert.json and .md go here
 
     def __post_init__(self) -> None:
@@ -64,20 +64,33 @@ def expert_row(task: str, episodes: int, seed: int) -> ExpertRow:
     return ExpertRow(task, len(lengths), episodes, median, 1000 * (time.perf_counter() - start) / steps)
 
 
-def render_ms(task: str, frames: int) -> float:
-    """Milliseconds per 480x480 corner2 frame, LeRobot's metaworld observation image."""
-    from lerobot_meat.envs.metaworld_state import MetaworldStateEnv
+def _ms_per_frame(render, frames: int) -> float:
+    render()  # the first frame builds the GL context
+    start = time.perf_counter()
+    for _ in range(frames):
+        render()
+    return 1000 * (time.perf_counter() - start) / frames
 
-    env = MetaworldStateEnv(task, cameras=("corner2",), observation_height=480, observation_width=480)
+
+def render_ms(task: str, frames: int) -> dict[str, float]:
+    """Milliseconds per 480x480 corner2 frame (LeRobot's metaworld observation image): through MetaWorld's own
+    renderer, as LeRobot's env renders it, and through the lab's (`envs/rendering.py`), as mw_state does."""
+    import metaworld
+
+    from lerobot_meat.envs.metaworld_state import BENCHMARK_SEED, MetaworldStateEnv
+
+    env_name = get_task(task).gym_id.removeprefix("metaworld-")
+    benchmark = metaworld.MT1(env_name, seed=BENCHMARK_SEED)
+    theirs = benchmark.train_classes[env_name](render_mode="rgb_array", camera_name="corner2")
+    theirs.set_task(benchmark.train_tasks[0])
+    ours = MetaworldStateEnv(task, visualization_height=480, visualization_width=480)
     try:
-        env.reset(seed=0)
-        env.render()  # the first frame builds the GL context
-        start = time.perf_counter()
-        for _ in range(frames):
-            env.render()
-        return 1000 * (time.perf_counter() - start) / frames
+        theirs.reset(seed=0)
+        ours.reset(seed=0)
+        return {"metaworld": _ms_per_frame(theirs.render, frames), "lab": _ms_per_frame(ours.render, frames)}
     finally:
-        env.close()
+        theirs.close()
+        ours.close()
 
 
 def run(config: ExpertConfig) -> None:
@@ -96,7 +109,11 @@ def run(config: ExpertConfig) -> None:
         ],
     )
     if render is not None:
-        table += f"\nOne 480x480 corner2 frame ({config.tasks[0]}): {render:.1f} ms.\n"
+        table += (
+            f"\nOne 480x480 corner2 frame ({config.tasks[0]}): {render['metaworld']:.1f} ms through "
+            f"MetaWorld's renderer (as LeRobot's metaworld env renders), {render['lab']:.1f} ms through the "
+            "lab's.\n"
+        )
     print(table)
     if config.output_dir is not None:
         out = Path(config.output_dir)
