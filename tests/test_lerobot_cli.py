@@ -1,4 +1,4 @@
-"""LeRobot's own CLIs on MEAT, as subprocesses: lerobot-train (+ resume), lerobot-eval, torchrun DDP."""
+"""LeRobot's own CLIs on MEAT, as subprocesses: lerobot-train (+resume), lerobot-eval, torchrun DDP, FSDP2."""
 
 import dataclasses
 import json
@@ -178,6 +178,28 @@ def test_torchrun_ddp_trains_with_an_expert_that_gets_no_token(dataset, tmp_path
     used = [name for name in weights if ".experts.0." in name]
     assert unused and all(torch.equal(weights[name], started[name]) for name in unused)
     assert any(not torch.equal(weights[name], started[name]) for name in used)
+
+
+def test_lerobots_sharded_training_refuses_a_cpu_run_in_one_clear_place(dataset, tmp_path):
+    """LeRobot 0.7's FSDP2 path (`--parallelism.dp_shard`) is for accelerators: on CPU accelerate refuses it
+    before any step, and nothing is written. MEAT's sharding is tested without it (test_sharded_training.py);
+    when this stops failing, LeRobot runs FSDP2 on CPU and that test can go through lerobot-train instead.
+    LeRobot 0.4 has no sharded training."""
+    from lerobot.configs.train import TrainPipelineConfig
+
+    if "parallelism" not in {f.name for f in dataclasses.fields(TrainPipelineConfig)}:
+        assert not hasattr(MEATPolicy, "_fsdp_wrap_modules")
+        return
+    out = tmp_path / "fsdp"
+    command = [str(BIN / "torchrun"), "--nproc_per_node=2", "--master_port=29535", str(BIN / "lerobot-train"),
+               "--policy.type=meat", *TINY_POLICY_FLAGS, *train_flags(dataset, out, steps=2),
+               "--parallelism.dp_shard=2"]  # fmt: skip
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    result = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    output = result.stdout + result.stderr
+    assert result.returncode != 0, output[-3000:]
+    assert "ParallelismConfig is only compatible" in output and "MULTI_CPU" in output, output[-3000:]
+    assert not (out / "checkpoints").exists()
 
 
 def test_lerobot_eval_on_aloha_fast_and_stage_table(trained_run, tmp_path):
