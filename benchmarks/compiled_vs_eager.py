@@ -10,12 +10,17 @@ interleaved eager / compiled in every repetition, after untimed warm-up calls (t
 
 The transformer has the paper's dims (bench defaults); the camera size is a flag, since training at 480x640
 with batch 8 is slow on a CPU. Medians over the repetitions, ratios compiled / eager and MEAT / dense ACT.
+On CUDA every timing synchronizes the device; `--compile_mode=reduce-overhead` is torch.compile's CUDA-graph
+mode, and `--dtype=bf16` runs every call (eager and compiled) under bf16 autocast, as LeRobot 0.7's
+`--accelerator.mixed_precision=bf16` trains.
 
     python benchmarks/compiled_vs_eager.py --threads=1 --repetitions=5 --output_dir=/tmp/compiled_vs_eager
     python benchmarks/compiled_vs_eager.py --models='[meat]' --meat_dispatch=sorted  # compiled MEAT, sorted
+    python benchmarks/compiled_vs_eager.py --device=cuda --compile_mode=reduce-overhead --dtype=bf16
     python benchmarks/compiled_vs_eager.py --quick=true   # tiny dims: checks the script, numbers meaningless
 """
 
+import contextlib
 import copy
 import json
 import platform
@@ -28,6 +33,7 @@ from pathlib import Path
 import torch
 from torch._dynamo.utils import counters as dynamo_counters
 
+from lerobot_meat.bench.measure import time_call
 from lerobot_meat.bench.models import build_policy, make_inputs, make_optimizer
 from lerobot_meat.bench.settings import BenchmarkSettings, quick_settings
 from lerobot_meat.command_line import Command
@@ -36,6 +42,8 @@ from lerobot_meat.moe import DISPATCHES
 MODELS = ("meat", "act", "dense_act")
 FIGURES = ("chunk_ms", "select_action_ms", "train_step_ms")
 OUTPUT_FILE = "compiled_vs_eager.json"
+COMPILE_MODES = ("default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
+DTYPES = {"fp32": None, "bf16": torch.bfloat16}
 
 
 @dataclass
@@ -48,6 +56,9 @@ class CompiledVsEagerConfig:
     image_width: int = 128  # of the camera image (ignored with --quick=true)
     threads: int | None = None  # torch.set_num_threads (default: PyTorch's)
     meat_dispatch: str = "auto"  # the compiled MEAT's dispatch: auto, or one of moe.DISPATCHES
+    device: str = "cpu"  # cpu, cuda or cuda:N
+    compile_mode: str = "default"  # torch.compile's mode; reduce-overhead: CUDA graphs
+    dtype: str = "fp32"  # fp32, or bf16: every call under bf16 autocast
     quick: bool = False  # tiny dims: checks the script only
     output_dir: Path | None = None  # also write the medians and samples here, as compiled_vs_eager.json
 
@@ -59,49 +70,66 @@ class CompiledVsEagerConfig:
             raise ValueError(f"--meat_dispatch must be one of {dispatches}, got {self.meat_dispatch!r}")
         if self.repetitions < 1 or self.select_steps < 1 or self.batch_size < 1:
             raise ValueError("--repetitions, --select_steps and --batch_size must be >= 1")
-
-
-def timed_ms(fn) -> float:
-    start = time.perf_counter()
-    fn()
-    return (time.perf_counter() - start) * 1e3
+        if self.compile_mode not in COMPILE_MODES:
+            modes = list(COMPILE_MODES)
+            raise ValueError(f"--compile_mode must be one of {modes}, got {self.compile_mode!r}")
+        if self.dtype not in DTYPES:
+            raise ValueError(f"--dtype must be one of {list(DTYPES)}, got {self.dtype!r}")
 
 
 class Variant:
     """One policy copy (eager or compiled) with its inputs and optimizer."""
 
-    def __init__(self, policy, inputs, settings: BenchmarkSettings, compiled: bool):
+    def __init__(self, policy, inputs, settings: BenchmarkSettings, compile_mode: str | None, dtype: str):
         self.policy, self.inputs = policy, inputs
-        if compiled:
+        self.device = torch.device(settings.device)
+        if compile_mode is not None:
             # Instance attributes shadow the methods: `select_action` then calls the compiled chunk.
-            policy.predict_action_chunk = torch.compile(policy.predict_action_chunk)
-            policy.forward = torch.compile(policy.forward)
+            policy.predict_action_chunk = torch.compile(policy.predict_action_chunk, mode=compile_mode)
+            policy.forward = torch.compile(policy.forward, mode=compile_mode)
         self.optimizer = make_optimizer(policy, settings.optimizer)
+        self.dtype = DTYPES[dtype]
 
-    @torch.no_grad()
-    def chunk(self) -> None:
+    def _autocast(self):
+        if self.dtype is None:
+            return contextlib.nullcontext()
+        return torch.autocast(self.device.type, dtype=self.dtype)
+
+    def timed_ms(self, fn) -> float:
+        """Milliseconds of `fn()` under the variant's autocast, the device synchronized before and after."""
+
+        def call() -> None:
+            with self._autocast():
+                fn()
+
+        return time_call(call, self.device) * 1e3
+
+    def chunk(self) -> float:
         self.policy.eval()
-        self.policy.predict_action_chunk(self.inputs.observation)
+        with torch.no_grad():
+            return self.timed_ms(lambda: self.policy.predict_action_chunk(self.inputs.observation))
 
-    @torch.no_grad()
     def select_action(self, steps: int) -> list[float]:
         self.policy.eval()
         self.policy.reset()
-        return [
-            timed_ms(lambda: self.policy.select_action(dict(self.inputs.observation))) for _ in range(steps)
-        ]
+        with torch.no_grad():
+            observation = self.inputs.observation
+            return [self.timed_ms(lambda: self.policy.select_action(dict(observation))) for _ in range(steps)]
 
-    def train_step(self) -> None:
+    def train_step(self) -> float:
         self.policy.train()
-        loss, _ = self.policy.forward(self.inputs.act_batch)
-        loss.backward()
-        self.optimizer.step()
-        self.optimizer.zero_grad(set_to_none=True)
+
+        def step() -> None:
+            loss, _ = self.policy.forward(self.inputs.act_batch)
+            loss.backward()
+            self.optimizer.step()
+            self.optimizer.zero_grad(set_to_none=True)
+
+        return self.timed_ms(step)
 
 
-def measure(
-    model: str, settings: BenchmarkSettings, repetitions: int, select_steps: int, meat_dispatch: str
-) -> dict:
+def measure(model: str, settings: BenchmarkSettings, config: "CompiledVsEagerConfig") -> dict:
+    repetitions, select_steps, meat_dispatch = config.repetitions, config.select_steps, config.meat_dispatch
     eager_policy = build_policy(model, settings)
     compiled_policy = copy.deepcopy(eager_policy)
     if model == "meat":  # the compiled copy's dispatch ("auto": "dense" when traced; see lerobot_meat.moe)
@@ -109,8 +137,8 @@ def measure(
             moe.dispatch = meat_dispatch
     inputs = make_inputs(settings, n_obs_steps=1, horizon=settings.chunk_size)
     variants = {
-        "eager": Variant(eager_policy, inputs, settings, compiled=False),
-        "compiled": Variant(compiled_policy, inputs, settings, compiled=True),
+        "eager": Variant(eager_policy, inputs, settings, None, config.dtype),
+        "compiled": Variant(compiled_policy, inputs, settings, config.compile_mode, config.dtype),
     }
     warm_up_s = {}
     for name, variant in variants.items():  # untimed: the compiles, the allocator, the optimizer state
@@ -126,9 +154,9 @@ def measure(
         order = list(variants) if repetition % 2 == 0 else list(variants)[::-1]
         for name in order:
             variant = variants[name]
-            samples[name]["chunk_ms"].append(timed_ms(variant.chunk))
+            samples[name]["chunk_ms"].append(variant.chunk())
             samples[name]["select_action_ms"].append(statistics.median(variant.select_action(select_steps)))
-            samples[name]["train_step_ms"].append(timed_ms(variant.train_step))
+            samples[name]["train_step_ms"].append(variant.train_step())
     medians = {
         name: {f: statistics.median(v) for f, v in figures.items()} for name, figures in samples.items()
     }
@@ -183,12 +211,12 @@ def compare(config: CompiledVsEagerConfig) -> None:
         batch_size=config.batch_size,
         image_size=base.image_size if config.quick else (config.image_height, config.image_width),
         threads=config.threads,
+        device=config.device,
     )
     results = {}
     for model in config.models:
         print(f"{model}: building, compiling and timing ...", flush=True)
-        steps = config.select_steps
-        results[model] = measure(model, settings, config.repetitions, steps, config.meat_dispatch)
+        results[model] = measure(model, settings, config)
     table = markdown(results)
     print(table)
     if config.output_dir is not None:
@@ -204,11 +232,15 @@ def compare(config: CompiledVsEagerConfig) -> None:
                 "select_steps": config.select_steps,
                 "quick": config.quick,
                 "meat_dispatch": config.meat_dispatch,
+                "device": config.device,
+                "compile_mode": config.compile_mode,
+                "dtype": config.dtype,
             },
             "environment": {
                 "torch": torch.__version__,
                 "python": platform.python_version(),
                 "machine": platform.processor() or platform.machine(),
+                "gpu": torch.cuda.get_device_name(settings.device) if settings.device != "cpu" else None,
             },
             "results": results,
             "markdown": table,
