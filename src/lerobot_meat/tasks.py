@@ -176,6 +176,7 @@ METAWORLD_INSTRUCTIONS = {
 # (7 each), the same 18 of the previous step, the goal position (3). `observation.state` is the first 4, as
 # LeRobot's metaworld env observes `agent_pos`; `observation.environment_state` the other 35.
 METAWORLD_STATE_SIZE = 4
+METAWORLD_PHASES = ("gripper_open", "gripper_closed")  # a MetaWorld frame's phase: its gripper command
 METAWORLD_OBSERVATION_SIZE = 39
 
 
@@ -209,7 +210,10 @@ def _metaworld_task(env_name: str) -> TaskSpec:
         cameras=("corner2",),
         stage_names=("running", "success"),
         table_columns={"Success": 1},
-        phase_names=("episode",),  # MetaWorld's expert policies are not split into phases
+        # The expert's gripper command (its action's effort > 0 closes): in push, pick-place and
+        # peg-insert-side the arm approaches the object open and moves it closed; the other MT10 experts
+        # command one of the two throughout.
+        phase_names=METAWORLD_PHASES,
         instruction=METAWORLD_INSTRUCTIONS[env_name],
         state_names=("eef.x", "eef.y", "eef.z", "gripper.opening"),
     )

@@ -46,6 +46,23 @@ def test_two_tasks_in_one_dataset_with_their_task_strings(tmp_path):
     assert stages[-1] == 1 and stages[0] == 0
 
 
+def test_the_phase_is_the_experts_gripper_command(tmp_path):
+    """Pick-place's expert approaches the puck with the gripper open, then closes it and carries the puck:
+    phase 0 then phase 1, named in the feature; reach's expert never closes it."""
+    root = tmp_path / "phases"
+    record_metaworld_dataset(MetaworldRecordingConfig(("metaworld_pick_place", "metaworld_reach"), root, 1))
+    dataset = LeRobotDataset("local/phases", root=root)
+    assert dataset.features["phase_index"]["names"] == ["gripper_open", "gripper_closed"]
+    columns = ["episode_index", "phase_index", "action"]
+    table = dataset.hf_dataset.select_columns(columns).with_format("numpy")[:]
+    episode, phase = np.asarray(table["episode_index"]), np.asarray(table["phase_index"]).reshape(-1)
+    closing = np.stack(table["action"])[:, 3] > 0
+    np.testing.assert_array_equal(phase, closing.astype(np.int64))
+    pick = phase[episode == 0]
+    assert pick[0] == 0 and pick[-1] == 1 and np.all(np.diff(pick) >= 0)  # one switch, open to closed
+    assert not phase[episode == 1].any()
+
+
 def test_bad_tasks_are_refused_and_nothing_is_written(tmp_path):
     root = tmp_path / "bad"
     with pytest.raises(ValueError, match="--tasks must be distinct MetaWorld tasks"):

@@ -4,8 +4,9 @@ MetaWorld ships an expert policy per task (`metaworld.policies.ENV_POLICY_MAP`);
 observation in the `mw_state` env, whose observations are what gets recorded, as
 `lerobot-eval --env.type=mw_state` will show them to a policy. Per frame: `observation.state` (4,),
 `observation.environment_state` (35,, or 45 with the task code), the cameras asked for, `action` (4,), the
-stage reached so far (`reward_stage`, 1 once the task has succeeded) and the frame's task string (the task's
-instruction: LeRobot's `task_index` then tells the tasks apart). An episode ends a few steps after success or
+stage reached so far (`reward_stage`, 1 once the task has succeeded), the phase (`phase_index`: the expert's
+gripper command, open or closed) and the frame's task string (the task's instruction: LeRobot's `task_index`
+then tells the tasks apart). An episode ends a few steps after success or
 at the episode length; only successful episodes are kept, and each task is attempted until it has
 `num_episodes` of them.
 """
@@ -28,6 +29,11 @@ from lerobot_meat.tasks import METAWORLD_TASKS, TaskSpec, get_task, metaworld_ta
 # Steps recorded after the success flag: the policy's last motion, so a chunk near the end is not cut.
 STEPS_AFTER_SUCCESS = 5
 MAX_ATTEMPTS_PER_EPISODE = 3  # a task whose expert fails more often than this is refused, not recorded
+
+
+def gripper_phase(action: np.ndarray) -> int:
+    """A frame's phase (`TaskSpec.phase_names`): 1 when its action commands the gripper closed, else 0."""
+    return int(action[3] > 0)
 
 
 def metaworld_tasks() -> list[str]:
@@ -160,7 +166,7 @@ def record_metaworld_dataset(cfg: MetaworldRecordingConfig) -> dict:
                             ENV_STATE_KEY: obs["environment_state"].astype(np.float32),
                             "action": frame["action"],
                             "reward_stage": np.array([frame["stage"]], dtype=np.int64),
-                            "phase_index": np.array([0], dtype=np.int64),
+                            "phase_index": np.array([gripper_phase(frame["action"])], dtype=np.int64),
                             "task": instruction,
                         }
                         for camera in observation.cameras:
