@@ -143,3 +143,43 @@ def test_lerobot_trains_on_two_tasks_and_evaluates_each(tmp_path):
             "--policy.device=cpu", f"--output_dir={out}")  # fmt: skip
         metrics = json.loads((out / "eval_info.json").read_text())["per_task"][0]["metrics"]
         assert len(metrics["max_rewards"]) == 2 and set(metrics["max_rewards"]) <= {0.0, 1.0}
+
+
+@pytest.mark.slow
+def test_a_checkpoint_trained_on_the_corner2_image_runs_in_lerobots_own_metaworld_env(tmp_path):
+    """Recorded with LeRobot's metaworld observation (the 480x480 corner2 image and the 4-d state, no
+    environment state), a checkpoint is evaluated by `lerobot-eval --env.type=metaworld`, LeRobot's env and
+    MetaWorld's renderer, with LeRobot's `--rename_map` from its image key to the camera's."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+    from lerobot.envs.configs import EnvConfig
+
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+
+    def run(*cmd: str) -> str:
+        result = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
+        assert result.returncode == 0, f"{' '.join(cmd)} failed:\n{(result.stdout + result.stderr)[-4000:]}"
+        return result.stdout + result.stderr
+
+    data, repo_id = tmp_path / "reach_image", "local/reach_image"
+    run(f"{BIN}/lerobot-meat-scripted", "--task=metaworld_reach", "--cameras=[corner2]", "--image_height=480",
+        "--image_width=480", "--environment_state=false", f"--dataset.root={data}",
+        "--dataset.num_episodes=1", f"--dataset.repo_id={repo_id}")  # fmt: skip
+    features = LeRobotDatasetMetadata(repo_id, root=data).features
+    lerobots = EnvConfig.get_choice_class("metaworld")(task="metaworld-reach-v3").features
+    assert tuple(features["observation.images.corner2"]["shape"]) == lerobots["pixels/top"].shape
+    assert tuple(features["observation.state"]["shape"]) == lerobots["agent_pos"].shape
+    assert "observation.environment_state" not in features
+    train = tmp_path / "train"
+    run(f"{BIN}/lerobot-train", "--policy.type=meat", *TINY_POLICY_FLAGS, f"--dataset.repo_id={repo_id}",
+        f"--dataset.root={data}", f"--output_dir={train}", "--steps=2", "--save_freq=2", "--batch_size=2",
+        "--num_workers=0", "--policy.device=cpu", "--policy.push_to_hub=false",
+        *tracking_off_flags())  # fmt: skip
+    checkpoint = train / "checkpoints" / "000002" / "pretrained_model"
+    out = tmp_path / "eval"
+    # One episode: LeRobot's env runs MetaWorld's 500 steps, each frame through MetaWorld's renderer.
+    run(f"{BIN}/lerobot-eval", f"--policy.path={checkpoint}", "--env.type=metaworld",
+        "--env.task=metaworld-reach-v3", '--rename_map={"observation.image": "observation.images.corner2"}',
+        "--eval.n_episodes=1", "--eval.batch_size=1", "--policy.device=cpu",
+        f"--output_dir={out}")  # fmt: skip
+    metrics = json.loads((out / "eval_info.json").read_text())["per_task"][0]["metrics"]
+    assert len(metrics["max_rewards"]) == 1

@@ -48,7 +48,9 @@ class ScriptedConfig:
     cameras: list[str] | None = None
     image_height: int = ObservationSpec.image_height  # rendered image height in pixels
     image_width: int = ObservationSpec.image_width  # rendered image width in pixels
-    environment_state: bool = False  # also record object poses (Kitchen: always)
+    # also record object poses; default: ALOHA no, MetaWorld yes (false with a camera: what LeRobot's own
+    # metaworld env observes), Kitchen always
+    environment_state: bool | None = None
     episode_length: int | None = None  # control steps per episode (default: the task's demonstration length)
     seed: int = 0  # episode i uses seed + i
     only_success: bool = False  # keep only episodes that reach the last reward stage
@@ -86,11 +88,12 @@ class ScriptedConfig:
     def observation(self) -> ObservationSpec:
         kitchen = self.task == KITCHEN or self.metaworld  # state-only by default
         cameras = self.cameras if self.cameras is not None else ([] if kitchen else ["top"])
+        environment_state = self.environment_state if self.environment_state is not None else kitchen
         return ObservationSpec(
             cameras=cameras,
             image_height=self.image_height,
             image_width=self.image_width,
-            environment_state=self.environment_state or kitchen,
+            environment_state=environment_state or self.task == KITCHEN,
             # Kitchen frames are rendered without shadows: with the model's defaults a frame costs seconds.
             shadows=self.shadows and not kitchen,
         )

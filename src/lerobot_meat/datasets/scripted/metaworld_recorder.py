@@ -3,7 +3,8 @@
 MetaWorld ships an expert policy per task (`metaworld.policies.ENV_POLICY_MAP`); it acts on MetaWorld's own
 observation in the `mw_state` env, whose observations are what gets recorded, as
 `lerobot-eval --env.type=mw_state` will show them to a policy. Per frame: `observation.state` (4,),
-`observation.environment_state` (35,, or 45 with the task code), the cameras asked for, `action` (4,), the
+`observation.environment_state` (35,, or 45 with the task code; left out on request when a camera is recorded,
+which is what LeRobot's own `--env.type=metaworld` observes), the cameras asked for, `action` (4,), the
 stage reached so far (`reward_stage`, 1 once the task has succeeded), the phase (`phase_index`: the expert's
 gripper command, open or closed) and the frame's task string (the task's instruction: LeRobot's `task_index`
 then tells the tasks apart). An episode ends a few steps after success or
@@ -53,8 +54,9 @@ class MetaworldRecordingConfig:
         tasks: Registered MetaWorld tasks ("metaworld_push", ...), each recorded `num_episodes` times.
         root: Where the dataset goes (it must not exist unless `overwrite`).
         num_episodes: Successful episodes per task.
-        observation: Cameras and image size (`environment_state` is always recorded; default: state only).
-        task_code: Append the task's one-hot code to `observation.environment_state`.
+        observation: Cameras, image size and whether the environment state is recorded (default: the state
+            only). A recording needs the environment state or a camera: `agent_pos` alone shows no object.
+        task_code: Append the task's one-hot code to `observation.environment_state` (which it needs).
         episode_length: Control steps at most per episode; None means the task's (400).
         seed: The seeds of task j's attempts are seed, seed + 1, ... (each task draws its own layouts).
     """
@@ -76,7 +78,15 @@ class MetaworldRecordingConfig:
         unknown = [task for task in self.tasks if task not in known]
         if unknown or not self.tasks or len(set(self.tasks)) != len(self.tasks):
             raise ValueError(f"--tasks must be distinct MetaWorld tasks from {known}, got {list(self.tasks)}")
-        self.observation.environment_state = True
+        if not (self.observation.environment_state or self.observation.cameras):
+            raise ValueError(
+                "a MetaWorld recording needs --environment_state=true or a camera (--cameras='[corner2]'): "
+                "observation.state alone shows no object"
+            )
+        if self.task_code and not self.observation.environment_state:
+            raise ValueError(
+                "--task_code=true appends to the environment state: it needs --environment_state=true"
+            )
         check_recording_options(self)
 
     @property
@@ -142,7 +152,7 @@ def record_metaworld_dataset(cfg: MetaworldRecordingConfig) -> dict:
                 cameras=tuple(observation.cameras),
                 observation_height=observation.image_height,
                 observation_width=observation.image_width,
-                environment_state=True,
+                environment_state=observation.environment_state,
                 task_code=cfg.task_code,
             )
             instruction = get_task(task).instruction
@@ -163,12 +173,13 @@ def record_metaworld_dataset(cfg: MetaworldRecordingConfig) -> dict:
                         obs = frame["observation"]
                         row = {
                             STATE_KEY: obs["agent_pos"].astype(np.float32),
-                            ENV_STATE_KEY: obs["environment_state"].astype(np.float32),
                             "action": frame["action"],
                             "reward_stage": np.array([frame["stage"]], dtype=np.int64),
                             "phase_index": np.array([gripper_phase(frame["action"])], dtype=np.int64),
                             "task": instruction,
                         }
+                        if observation.environment_state:
+                            row[ENV_STATE_KEY] = obs["environment_state"].astype(np.float32)
                         for camera in observation.cameras:
                             row[IMAGE_KEY_PREFIX + camera] = obs["pixels"][camera]
                         dataset.add_frame(row)
