@@ -152,6 +152,9 @@ def test_a_checkpoint_trained_on_the_corner2_image_runs_in_lerobots_own_metaworl
     MetaWorld's renderer, with LeRobot's `--rename_map` from its image key to the camera's."""
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
     from lerobot.envs.configs import EnvConfig
+    from lerobot.envs.factory import make_env
+
+    from lerobot_meat.compat import only_vector_env
 
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
 
@@ -165,9 +168,16 @@ def test_a_checkpoint_trained_on_the_corner2_image_runs_in_lerobots_own_metaworl
         "--image_width=480", "--environment_state=false", f"--dataset.root={data}",
         "--dataset.num_episodes=1", f"--dataset.repo_id={repo_id}")  # fmt: skip
     features = LeRobotDatasetMetadata(repo_id, root=data).features
-    lerobots = EnvConfig.get_choice_class("metaworld")(task="metaworld-reach-v3").features
-    assert tuple(features["observation.images.corner2"]["shape"]) == lerobots["pixels/top"].shape
-    assert tuple(features["observation.state"]["shape"]) == lerobots["agent_pos"].shape
+    lerobots = only_vector_env(make_env(EnvConfig.get_choice_class("metaworld")(task="metaworld-reach-v3")))
+    try:  # what LeRobot's env observes: one image (observation.image) and the state; 0.4 names them raw
+        spaces = lerobots.single_observation_space.spaces  # the dict of them (a Dict's `in` tests samples)
+        image = spaces["pixels"] if "pixels" in spaces else spaces["observation.image"]
+        state = spaces["agent_pos"] if "agent_pos" in spaces else spaces["observation.state"]
+        assert len(spaces) == 2
+        assert tuple(features["observation.images.corner2"]["shape"]) == image.shape
+        assert tuple(features["observation.state"]["shape"]) == state.shape
+    finally:
+        lerobots.close()
     assert "observation.environment_state" not in features
     train = tmp_path / "train"
     run(f"{BIN}/lerobot-train", "--policy.type=meat", *TINY_POLICY_FLAGS, f"--dataset.repo_id={repo_id}",
