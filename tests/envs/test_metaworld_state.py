@@ -117,14 +117,21 @@ def test_a_seed_fixes_the_layout_which_metaworlds_own_reset_does_not():
         env.close()
 
 
-@pytest.mark.slow
-def test_lerobot_trains_on_two_tasks_and_evaluates_each(tmp_path):
+def command_runner(cwd):
+    """A function that runs one command in `cwd` (offline, EGL rendering) and asserts that it succeeds."""
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
 
     def run(*cmd: str) -> str:
-        result = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+        result = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
         assert result.returncode == 0, f"{' '.join(cmd)} failed:\n{(result.stdout + result.stderr)[-4000:]}"
         return result.stdout + result.stderr
+
+    return run
+
+
+@pytest.mark.slow
+def test_lerobot_trains_on_two_tasks_and_evaluates_each(tmp_path):
+    run = command_runner(tmp_path)
 
     data = tmp_path / "metaworld"
     run(f"{BIN}/lerobot-meat-scripted", "--tasks=[metaworld_reach,metaworld_push]", "--task_code=true",
@@ -156,13 +163,7 @@ def test_a_checkpoint_trained_on_the_corner2_image_runs_in_lerobots_own_metaworl
 
     from lerobot_meat.compat import only_vector_env
 
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-
-    def run(*cmd: str) -> str:
-        result = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
-        assert result.returncode == 0, f"{' '.join(cmd)} failed:\n{(result.stdout + result.stderr)[-4000:]}"
-        return result.stdout + result.stderr
-
+    run = command_runner(tmp_path)
     data, repo_id = tmp_path / "reach_image", "local/reach_image"
     run(f"{BIN}/lerobot-meat-scripted", "--task=metaworld_reach", "--cameras=[corner2]", "--image_height=480",
         "--image_width=480", "--environment_state=false", f"--dataset.root={data}",
