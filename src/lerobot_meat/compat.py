@@ -3,7 +3,7 @@
 The plugin supports both lines from one code base without version checks: every difference below is met
 by code that is correct on both (it asks LeRobot for what it has, never for its version). This module names
 them all in one place, and holds the values and the small adapters that have to be shared by the lines.
-Items 1-8 arrived with LeRobot 0.5 / 0.6 and hold on 0.7; items 9-14 are new in 0.7.
+Items 1-8 arrived with LeRobot 0.5 / 0.6 and hold on 0.7; items 9-17 are new in 0.7.
 
 1. `PreTrainedPolicy.push_model_to_hub` calls `generate_model_card(dataset_repo_id, model_type, license,
    tags)` on 0.4 and adds `cfg=` (the train config) and `dataset_meta=` on 0.6: `MEATPolicy`'s override
@@ -58,6 +58,8 @@ Items 1-8 arrived with LeRobot 0.5 / 0.6 and hold on 0.7; items 9-14 are new in 
    (`mixed_precision_flags`).
 16. The ALOHA env config class is 0.4's `AlohaEnv` and 0.7's `AlohaEnvConfig`: code that needs it looks it
    up by its registry name, `EnvConfig.get_choice_class("aloha")` (`routing.cli.default_env`).
+17. Sharded training (FSDP2, `--parallelism.dp_shard`) exists on 0.7 only, on accelerators: MEAT inherits
+   ACT's wrap units (`_fsdp_wrap_modules`, the layers that hold its MoE blocks) and needs no code here.
 """
 
 import dataclasses
