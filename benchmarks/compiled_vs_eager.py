@@ -10,13 +10,14 @@ interleaved eager / compiled in every repetition, after untimed warm-up calls (t
 
 The transformer has the paper's dims (bench defaults); the camera size is a flag, since training at 480x640
 with batch 8 is slow on a CPU. Medians over the repetitions, ratios compiled / eager and MEAT / dense ACT.
-On CUDA every timing synchronizes the device; `--compile_mode=reduce-overhead` is torch.compile's CUDA-graph
-mode, and `--dtype=bf16` runs every call (eager and compiled) under bf16 autocast, as LeRobot 0.7's
-`--accelerator.mixed_precision=bf16` trains.
+On CUDA every timing synchronizes the device and the run sets the backend flags lerobot-train sets (TF32
+matmuls, cudnn.benchmark); `--compile_mode=reduce-overhead` is torch.compile's CUDA-graph mode (the JSON
+counts the graphs inductor skipped), and `--mixed_precision=bf16` runs every forward (eager and compiled)
+under bf16 autocast, as LeRobot 0.7's `--accelerator.mixed_precision=bf16` trains.
 
     python benchmarks/compiled_vs_eager.py --threads=1 --repetitions=5 --output_dir=/tmp/compiled_vs_eager
     python benchmarks/compiled_vs_eager.py --models='[meat]' --meat_dispatch=sorted  # compiled MEAT, sorted
-    python benchmarks/compiled_vs_eager.py --device=cuda --compile_mode=reduce-overhead --dtype=bf16
+    python benchmarks/compiled_vs_eager.py --device=cuda --compile_mode=reduce-overhead --mixed_precision=bf16
     python benchmarks/compiled_vs_eager.py --quick=true   # tiny dims: checks the script, numbers meaningless
 """
 
@@ -35,6 +36,7 @@ from torch._dynamo.utils import counters as dynamo_counters
 
 from lerobot_meat.bench.measure import time_call
 from lerobot_meat.bench.models import build_policy, make_inputs, make_optimizer
+from lerobot_meat.bench.run import lerobot_cuda_backends
 from lerobot_meat.bench.settings import BenchmarkSettings, quick_settings
 from lerobot_meat.command_line import Command
 from lerobot_meat.moe import DISPATCHES
@@ -43,7 +45,7 @@ MODELS = ("meat", "act", "dense_act")
 FIGURES = ("chunk_ms", "select_action_ms", "train_step_ms")
 OUTPUT_FILE = "compiled_vs_eager.json"
 COMPILE_MODES = ("default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
-DTYPES = {"fp32": None, "bf16": torch.bfloat16}
+MIXED_PRECISION = {"no": None, "bf16": torch.bfloat16}  # LeRobot 0.7's --accelerator.mixed_precision values
 
 
 @dataclass
@@ -58,7 +60,7 @@ class CompiledVsEagerConfig:
     meat_dispatch: str = "auto"  # the compiled MEAT's dispatch: auto, or one of moe.DISPATCHES
     device: str = "cpu"  # cpu, cuda or cuda:N
     compile_mode: str = "default"  # torch.compile's mode; reduce-overhead: CUDA graphs
-    dtype: str = "fp32"  # fp32, or bf16: every call under bf16 autocast
+    mixed_precision: str = "no"  # no, or bf16: every forward under bf16 autocast
     quick: bool = False  # tiny dims: checks the script only
     output_dir: Path | None = None  # also write the medians and samples here, as compiled_vs_eager.json
 
@@ -73,14 +75,17 @@ class CompiledVsEagerConfig:
         if self.compile_mode not in COMPILE_MODES:
             modes = list(COMPILE_MODES)
             raise ValueError(f"--compile_mode must be one of {modes}, got {self.compile_mode!r}")
-        if self.dtype not in DTYPES:
-            raise ValueError(f"--dtype must be one of {list(DTYPES)}, got {self.dtype!r}")
+        if self.mixed_precision not in MIXED_PRECISION:
+            choices = list(MIXED_PRECISION)
+            raise ValueError(f"--mixed_precision must be one of {choices}, got {self.mixed_precision!r}")
 
 
 class Variant:
     """One policy copy (eager or compiled) with its inputs and optimizer."""
 
-    def __init__(self, policy, inputs, settings: BenchmarkSettings, compile_mode: str | None, dtype: str):
+    def __init__(
+        self, policy, inputs, settings: BenchmarkSettings, compile_mode: str | None, mixed_precision: str
+    ):
         self.policy, self.inputs = policy, inputs
         self.device = torch.device(settings.device)
         if compile_mode is not None:
@@ -88,7 +93,7 @@ class Variant:
             policy.predict_action_chunk = torch.compile(policy.predict_action_chunk, mode=compile_mode)
             policy.forward = torch.compile(policy.forward, mode=compile_mode)
         self.optimizer = make_optimizer(policy, settings.optimizer)
-        self.dtype = DTYPES[dtype]
+        self.dtype = MIXED_PRECISION[mixed_precision]
 
     def _autocast(self):
         if self.dtype is None:
@@ -96,31 +101,33 @@ class Variant:
         return torch.autocast(self.device.type, dtype=self.dtype)
 
     def timed_ms(self, fn) -> float:
-        """Milliseconds of `fn()` under the variant's autocast, the device synchronized before and after."""
+        """Milliseconds of `fn()`, the device synchronized before and after."""
+        return time_call(fn, self.device) * 1e3
 
-        def call() -> None:
-            with self._autocast():
-                fn()
-
-        return time_call(call, self.device) * 1e3
+    def _inference(self, fn) -> None:
+        with torch.no_grad(), self._autocast():
+            fn()
 
     def chunk(self) -> float:
         self.policy.eval()
-        with torch.no_grad():
-            return self.timed_ms(lambda: self.policy.predict_action_chunk(self.inputs.observation))
+        observation = self.inputs.observation
+        return self.timed_ms(lambda: self._inference(lambda: self.policy.predict_action_chunk(observation)))
 
     def select_action(self, steps: int) -> list[float]:
         self.policy.eval()
         self.policy.reset()
-        with torch.no_grad():
-            observation = self.inputs.observation
-            return [self.timed_ms(lambda: self.policy.select_action(dict(observation))) for _ in range(steps)]
+        observation = self.inputs.observation
+        return [
+            self.timed_ms(lambda: self._inference(lambda: self.policy.select_action(dict(observation))))
+            for _ in range(steps)
+        ]
 
     def train_step(self) -> float:
         self.policy.train()
 
         def step() -> None:
-            loss, _ = self.policy.forward(self.inputs.act_batch)
+            with self._autocast():  # the forward only, as accelerate autocasts
+                loss, _ = self.policy.forward(self.inputs.act_batch)
             loss.backward()
             self.optimizer.step()
             self.optimizer.zero_grad(set_to_none=True)
@@ -137,8 +144,8 @@ def measure(model: str, settings: BenchmarkSettings, config: "CompiledVsEagerCon
             moe.dispatch = meat_dispatch
     inputs = make_inputs(settings, n_obs_steps=1, horizon=settings.chunk_size)
     variants = {
-        "eager": Variant(eager_policy, inputs, settings, None, config.dtype),
-        "compiled": Variant(compiled_policy, inputs, settings, config.compile_mode, config.dtype),
+        "eager": Variant(eager_policy, inputs, settings, None, config.mixed_precision),
+        "compiled": Variant(compiled_policy, inputs, settings, config.compile_mode, config.mixed_precision),
     }
     warm_up_s = {}
     for name, variant in variants.items():  # untimed: the compiles, the allocator, the optimizer state
@@ -165,6 +172,8 @@ def measure(model: str, settings: BenchmarkSettings, config: "CompiledVsEagerCon
     return {
         "warm_up_s": warm_up_s,
         "compiled_while_timing": compiled_while_timing,
+        # Graphs inductor ran without CUDA graphs under --compile_mode=reduce-overhead, and why (so far).
+        "cudagraph_skips": dict(dynamo_counters["inductor"]).get("cudagraph_skips", 0),
         "median": medians,
         "samples": samples,
     }
@@ -216,7 +225,8 @@ def compare(config: CompiledVsEagerConfig) -> None:
     results = {}
     for model in config.models:
         print(f"{model}: building, compiling and timing ...", flush=True)
-        results[model] = measure(model, settings, config)
+        with lerobot_cuda_backends(torch.device(settings.device), enabled=True):
+            results[model] = measure(model, settings, config)
     table = markdown(results)
     print(table)
     if config.output_dir is not None:
@@ -234,7 +244,8 @@ def compare(config: CompiledVsEagerConfig) -> None:
                 "meat_dispatch": config.meat_dispatch,
                 "device": config.device,
                 "compile_mode": config.compile_mode,
-                "dtype": config.dtype,
+                "mixed_precision": config.mixed_precision,
+                "lerobot_cuda_flags": settings.device != "cpu",
             },
             "environment": {
                 "torch": torch.__version__,

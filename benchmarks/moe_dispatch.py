@@ -38,7 +38,8 @@ class MoEDispatchConfig:
     repetitions: int = 3  # timed calls per figure (the median is printed)
     dispatches: list[str] = field(default_factory=lambda: list(DISPATCHES))  # of moe.DISPATCHES
     train_max_tokens: int = 302  # time training only up to this many tokens
-    roofline: bool = True  # measure the peaks first and print each time's ratio to the layer's roofline
+    # measure the peaks first, print each time's ratio to its roofline and time a dense FFN of equal FLOPs
+    roofline: bool = True
 
     def __post_init__(self) -> None:
         unknown = sorted(set(self.dispatches) - set(DISPATCHES))
@@ -95,7 +96,7 @@ def measure_peaks(dim: int, widths: list[int], reps: int) -> Peaks:
             with torch.no_grad():
                 seconds = timed(lambda x=x, layer=layer: layer(x), max(reps, 5))
             rates.append(2 * rows * dim * width / seconds)
-    buffer = torch.ones(256 * 2**20 // 4)  # 256 MiB, eight times a 32 MiB L3
+    buffer = torch.ones(256 * 2**20 // 4)  # 256 MiB: far larger than a CPU's last-level cache
     read_s = timed(buffer.sum, max(reps, 5))
     return Peaks(flops_per_s=max(rates), bytes_per_s=buffer.numel() * 4 / read_s)
 

@@ -67,7 +67,9 @@ def main(start: str, out: str) -> None:
             if type(module).__name__ in WRAP_UNITS:
                 fully_shard(module)
         fully_shard(policy)
-        for method in ("select_action", "predict_action_chunk"):  # as LeRobot 0.7 registers them
+        # The entry points LeRobot 0.7 registers (its `_fsdp_forward_methods`; 0.4 declares none).
+        methods = getattr(type(policy), "_fsdp_forward_methods", ("select_action", "predict_action_chunk"))
+        for method in methods:
             register_fsdp_forward_method(policy, method)
 
         half = BATCH_SIZE // WORLD_SIZE

@@ -180,7 +180,7 @@ def test_torchrun_ddp_trains_with_an_expert_that_gets_no_token(dataset, tmp_path
     assert any(not torch.equal(weights[name], started[name]) for name in used)
 
 
-def test_lerobots_sharded_training_refuses_a_cpu_run_in_one_clear_place(dataset, tmp_path):
+def test_lerobots_sharded_training_refuses_a_cpu_run_before_any_step(dataset, tmp_path):
     """LeRobot 0.7's FSDP2 path (`--parallelism.dp_shard`) is for accelerators: on CPU accelerate refuses it
     before any step, and nothing is written. MEAT's sharding is tested without it (test_sharded_training.py);
     when this stops failing, LeRobot runs FSDP2 on CPU and that test can go through lerobot-train instead.
@@ -199,7 +199,7 @@ def test_lerobots_sharded_training_refuses_a_cpu_run_in_one_clear_place(dataset,
     output = result.stdout + result.stderr
     assert result.returncode != 0, output[-3000:]
     assert "ParallelismConfig is only compatible" in output and "MULTI_CPU" in output, output[-3000:]
-    assert not (out / "checkpoints").exists()
+    assert not re.search(r"\bstep:\d", output) and not (out / "checkpoints").exists()  # --log_freq=1: no step
 
 
 def test_lerobot_eval_on_aloha_fast_and_stage_table(trained_run, tmp_path):

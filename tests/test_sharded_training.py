@@ -29,6 +29,7 @@ TESTS = Path(__file__).parent
 
 def test_meat_inherits_lerobots_wrap_units_and_they_hold_its_moe_blocks():
     policy = MEATPolicy(tiny_config())
+    assert policy.moe_modules()
     declared = getattr(type(policy), "_fsdp_wrap_modules", None)
     # LeRobot 0.4 has no FSDP path (no declaration); 0.7's ACTPolicy declares the units MEAT inherits.
     assert (declared is None) == (getattr(PreTrainedPolicy, "_fsdp_wrap_modules", "absent") == "absent")

@@ -3,20 +3,21 @@
 #
 #   benchmarks/gpu/bench_gpu.sh [OUT_DIR] [extra lerobot-meat-bench flags...]
 #
-# OUT_DIR defaults to $OUT if set, else ./bench_gpu. Two calls of the same command, so that a run cut off by a
-# time limit still leaves the first one's files:
+# OUT_DIR defaults to $OUT if set, else ./bench_gpu. Four calls, each writing its own files, so that a run cut
+# off by a time limit still leaves the earlier ones:
 #   1. the MoE layer micro-benchmark (seconds on a GPU) -> OUT_DIR/cuda_layer/benchmark.{json,md};
 #   2. all four policies -> OUT_DIR/cuda_policies/benchmark.{json,md};
-#   3. eager against torch.compile (benchmarks/compiled_vs_eager.py) for MEAT, ACT and the dense ACT in fp32,
+#   3. eager against torch.compile (benchmarks/compiled_vs_eager.py) for MEAT, ACT and the dense ACT in fp32
 #      -> OUT_DIR/cuda_compiled_fp32/compiled_vs_eager.json;
 #   4. the same for MEAT and the dense ACT under bf16 autocast with CUDA graphs (--compile_mode=reduce-overhead)
 #      -> OUT_DIR/cuda_cudagraphs_bf16/compiled_vs_eager.json.
 # 1 and 2 include torch.profiler op tables. The GPU's name and driver go to OUT_DIR/gpu.txt and the console log
-# to OUT_DIR/log.txt. Extra flags are appended to both calls, so they override the ones below (e.g.
-# `--batch_size=8`; not --policies / --layer); COMPILED_FLAGS (e.g. `--quick=true`) go to calls 3 and 4. Needs the project installed (`pip install -e .`; on a machine
-# that has only torch, benchmarks/gpu/run_on_device.sh installs carried wheels and calls this script); nothing is
-# downloaded (random weights, no ImageNet backbone, HF_HUB_OFFLINE=1). DEVICE=cpu runs the same commands on
-# the CPU (with --quick=true: a smoke test of this script).
+# to OUT_DIR/log.txt. Extra flags are appended to calls 1 and 2, so they override the ones below (e.g.
+# `--batch_size=8`; not --policies / --layer); COMPILED_FLAGS (e.g. `--quick=true`) go to calls 3 and 4.
+# Needs the project installed (`pip install -e .`; on a machine that has only torch,
+# benchmarks/gpu/run_on_device.sh installs carried wheels and calls this script); nothing is downloaded
+# (random weights, no ImageNet backbone, HF_HUB_OFFLINE=1). DEVICE=cpu runs the same commands on the CPU
+# (with --quick=true and COMPILED_FLAGS=--quick=true: a smoke test of this script).
 #
 # Batch 32 is the paper's training batch for the transformer models (Table 9). fp32, as LeRobot trains ACT by
 # default (use_amp=False), with the TF32 matmuls and cudnn.benchmark that lerobot-train and lerobot-eval turn
@@ -57,9 +58,12 @@ compiled() {  # compiled NAME FLAGS...: one compiled_vs_eager.py call, writing O
     "$PYTHON" "$(dirname "$0")/../compiled_vs_eager.py" \
         --device="$DEVICE" \
         --repetitions=10 \
+        --batch_size=32 \
+        --image_height=480 \
+        --image_width=640 \
         --output_dir="$OUT_DIR/${DEVICE}_$name" \
         "$@" ${COMPILED_FLAGS:-} 2>&1 | tee -a "$OUT_DIR/log.txt"
 }
 compiled compiled_fp32 || status=$?
-compiled cudagraphs_bf16 --models='[meat,dense_act]' --compile_mode=reduce-overhead --dtype=bf16 || status=$?
+compiled cudagraphs_bf16 --models='[meat,dense_act]' --compile_mode=reduce-overhead --mixed_precision=bf16 || status=$?
 exit "$status"

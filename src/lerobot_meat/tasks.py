@@ -176,8 +176,9 @@ METAWORLD_INSTRUCTIONS = {
 # (7 each), the same 18 of the previous step, the goal position (3). `observation.state` is the first 4, as
 # LeRobot's metaworld env observes `agent_pos`; `observation.environment_state` the other 35.
 METAWORLD_STATE_SIZE = 4
-METAWORLD_PHASES = ("gripper_open", "gripper_closed")  # a MetaWorld frame's phase: its gripper command
 METAWORLD_OBSERVATION_SIZE = 39
+# A MetaWorld frame's phase: its expert's gripper command (the recorder's `gripper_phase`).
+METAWORLD_PHASES = ("gripper_open", "gripper_closed")
 
 
 def metaworld_task_name(env_name: str) -> str:

@@ -62,8 +62,8 @@ def record_command(plan: Plan, store: RunStore, task: str, heldout: bool = False
         f"--seed={seed}",
         "--overwrite=true",  # only reached when no complete dataset exists; replaces a broken leftover
     ]
-    if obs.environment_state:
-        cmd.append("--environment_state=true")
+    # Always given: the recorder's default is the task's (MetaWorld records it unless told otherwise).
+    cmd.append(f"--environment_state={flag_value(obs.environment_state)}")
     if dataset.episode_length is not None:
         cmd.append(f"--episode_length={dataset.episode_length}")
     if dataset.only_success:

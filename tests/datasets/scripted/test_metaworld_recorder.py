@@ -92,8 +92,18 @@ def test_the_command_records_metaworld_tasks(tmp_path, capsys):
         (["--task=transfer_cube", "--tasks=[metaworld_reach]"], "not both or neither"),
         (["--tasks=[metaworld_reach,insertion]"], "--tasks must be MetaWorld tasks"),
         (["--task=insertion", "--task_code=true"], "--task_code goes with MetaWorld tasks only"),
+        (["--task=metaworld_reach", "--environment_state=false"], "--environment_state=true or a camera"),
+        (
+            [
+                "--task=metaworld_reach",
+                "--environment_state=false",
+                "--cameras=[corner2]",
+                "--task_code=true",
+            ],
+            "--task_code=true appends to the environment state",
+        ),  # fmt: skip
     ],
-    ids=["both", "not-metaworld", "code"],
+    ids=["both", "not-metaworld", "code", "nothing-observed", "code-without-state"],
 )
 def test_the_command_refuses_bad_task_flags(flags, refused, tmp_path, capsys):
     assert main([*flags, f"--dataset.root={tmp_path / 'd'}"]) == 2

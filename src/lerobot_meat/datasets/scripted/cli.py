@@ -86,16 +86,18 @@ class ScriptedConfig:
         return self.tasks is not None or self.task in METAWORLD
 
     def observation(self) -> ObservationSpec:
-        kitchen = self.task == KITCHEN or self.metaworld  # state-only by default
-        cameras = self.cameras if self.cameras is not None else ([] if kitchen else ["top"])
-        environment_state = self.environment_state if self.environment_state is not None else kitchen
+        state_only_by_default = self.task == KITCHEN or self.metaworld
+        cameras = self.cameras if self.cameras is not None else ([] if state_only_by_default else ["top"])
+        environment_state = self.environment_state
+        if environment_state is None:
+            environment_state = state_only_by_default
         return ObservationSpec(
             cameras=cameras,
             image_height=self.image_height,
             image_width=self.image_width,
             environment_state=environment_state or self.task == KITCHEN,
             # Kitchen frames are rendered without shadows: with the model's defaults a frame costs seconds.
-            shadows=self.shadows and not kitchen,
+            shadows=self.shadows and not state_only_by_default,
         )
 
 
