@@ -85,6 +85,9 @@ def main(start: str, out: str) -> None:
             save_file({**weights, "__action__": action.contiguous()}, out)
         elif weights:
             raise RuntimeError(f"rank {rank} received a full state dict")
+        # Both ranks leave together: a rank that tore gloo down while rank 0 was still writing aborted
+        # ("terminate called without an active exception") in about one run of five.
+        dist.barrier()
     finally:
         dist.destroy_process_group()
 
