@@ -16,7 +16,7 @@ from helpers import tiny_config
 from lerobot_meat import MEATPolicy
 from test_policy import observation, training_batch
 
-# LeRobot 0.7's `ACTPolicy._fsdp_wrap_modules`, which MEAT inherits.
+# LeRobot 0.7's `ACTPolicy._fsdp_wrap_modules`, which MEAT inherits (tests/test_sharded_training.py checks).
 WRAP_UNITS = ("ACTEncoderLayer", "ACTDecoderLayer")
 WORLD_SIZE = 2
 STEPS = 3
@@ -63,8 +63,10 @@ def main(start: str, out: str) -> None:
     try:
         policy = MEATPolicy(sharding_config())
         policy.load_state_dict(load_file(start))
+        # The units LeRobot 0.7 wraps (the policy's `_fsdp_wrap_modules`); 0.4 declares none.
+        units = getattr(type(policy), "_fsdp_wrap_modules", None) or WRAP_UNITS
         for module in list(policy.modules()):
-            if type(module).__name__ in WRAP_UNITS:
+            if type(module).__name__ in units:
                 fully_shard(module)
         fully_shard(policy)
         # The entry points LeRobot 0.7 registers (its `_fsdp_forward_methods`; 0.4 declares none).

@@ -92,7 +92,7 @@ def test_the_command_records_metaworld_tasks(tmp_path, capsys):
         (["--task=transfer_cube", "--tasks=[metaworld_reach]"], "not both or neither"),
         (["--tasks=[metaworld_reach,insertion]"], "--tasks must be MetaWorld tasks"),
         (["--task=insertion", "--task_code=true"], "--task_code goes with MetaWorld tasks only"),
-        (["--task=metaworld_reach", "--environment_state=false"], "--environment_state=true or a camera"),
+        (["--task=metaworld_reach", "--environment_state=false"], "nothing would show the objects"),
         (
             [
                 "--task=metaworld_reach",

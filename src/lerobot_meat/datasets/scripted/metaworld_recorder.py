@@ -78,11 +78,6 @@ class MetaworldRecordingConfig:
         unknown = [task for task in self.tasks if task not in known]
         if unknown or not self.tasks or len(set(self.tasks)) != len(self.tasks):
             raise ValueError(f"--tasks must be distinct MetaWorld tasks from {known}, got {list(self.tasks)}")
-        if not (self.observation.environment_state or self.observation.cameras):
-            raise ValueError(
-                "a MetaWorld recording needs --environment_state=true or a camera (--cameras='[corner2]'): "
-                "observation.state alone shows no object"
-            )
         if self.task_code and not self.observation.environment_state:
             raise ValueError(
                 "--task_code=true appends to the environment state: it needs --environment_state=true"
