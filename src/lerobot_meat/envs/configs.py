@@ -16,7 +16,6 @@ from lerobot_meat.tasks import (
     KITCHEN_COMPLETE_TASKS,
     METAWORLD_TASKS,
     TASKS,
-    get_task,
     kitchen_instruction,
     kitchen_subtasks,
     task_for_gym_id,
@@ -84,6 +83,13 @@ def _task_features(config, spec, env_state_size: int | None = None) -> None:
 class LabEnvConfig:
     """What the lab's env configs share, mixed in before LeRobot's `EnvConfig`: their observation fields as
     the lab's one observation spec, the task's features, and the lazily registered gym id."""
+
+    def _task_spec(self):
+        """The task `env.task` names, checked to be one of this env type's tasks."""
+        gym_ids = [spec.gym_id for spec in TASKS.values() if spec.env_type == self.type]
+        if self.task not in gym_ids:
+            raise ValueError(f"`env.task` must be one of {gym_ids}, got {self.task!r}")
+        return task_for_gym_id(self.task)
 
     def _set_task_features(self, spec, env_state_size: int | None = None) -> None:
         """Check the observation against the task, then fill fps, episode length and the features."""
@@ -160,11 +166,7 @@ class AlohaFastEnvConfig(LabEnvConfig, EnvConfig):
     features_map: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self):
-        aloha_ids = [spec.gym_id for spec in TASKS.values() if spec.env_type == "aloha_fast"]
-        if self.task not in aloha_ids:
-            raise ValueError(f"`env.task` must be one of {aloha_ids}, got {self.task!r}")
-        spec = task_for_gym_id(self.task)
-        self._set_task_features(spec)
+        self._set_task_features(self._task_spec())
 
     @property
     def gym_kwargs(self) -> dict:
@@ -217,9 +219,7 @@ class FrankaKitchenEnvConfig(LabEnvConfig, EnvConfig):
     features_map: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self):
-        spec = get_task("franka_kitchen")
-        if self.task != spec.gym_id:
-            raise ValueError(f"`env.task` must be {spec.gym_id!r}, got {self.task!r}")
+        spec = self._task_spec()
         kitchen_subtasks(self.tasks_to_complete, "`env.tasks_to_complete`")
         self._set_task_features(spec)
 
@@ -275,10 +275,7 @@ class RobomimicEnvConfig(LabEnvConfig, EnvConfig):
     features_map: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self):
-        robomimic_ids = [spec.gym_id for spec in TASKS.values() if spec.env_type == "robomimic"]
-        if self.task not in robomimic_ids:
-            raise ValueError(f"`env.task` must be one of {robomimic_ids}, got {self.task!r}")
-        spec = task_for_gym_id(self.task)
+        spec = self._task_spec()
         if self.visualization_camera not in spec.cameras:
             raise ValueError(
                 f"`env.visualization_camera` must be in {list(spec.cameras)}, "
@@ -336,14 +333,11 @@ class MetaworldStateEnvConfig(LabEnvConfig, EnvConfig):
     features_map: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self):
-        metaworld_ids = [spec.gym_id for spec in TASKS.values() if spec.env_type == "mw_state"]
-        if self.task not in metaworld_ids:
-            raise ValueError(f"`env.task` must be one of {metaworld_ids}, got {self.task!r}")
+        spec = self._task_spec()
         if self.task_code and not self.environment_state:
             raise ValueError(
                 "`env.task_code` is part of the environment state: it needs `env.environment_state`"
             )
-        spec = task_for_gym_id(self.task)
         self._set_task_features(spec, spec.env_state_size + (len(METAWORLD_TASKS) if self.task_code else 0))
 
     @property
