@@ -1,6 +1,7 @@
 """Small real artifacts the tests share: a tiny LeRobotDataset on disk, tiny MEAT configs, and the LeRobot
 commands that train one on a recording and deploy it on a robot."""
 
+import dataclasses
 import sys
 from collections.abc import Callable
 from importlib.metadata import version
@@ -28,6 +29,16 @@ TINY_DIMS = dict(
 TINY_POLICY_FLAGS = [
     f"--policy.{key}={'null' if value is None else value}" for key, value in TINY_DIMS.items()
 ]
+
+
+def eval_step_cap_flags(steps: int) -> list[str]:
+    """The `lerobot-eval` flags that cap each episode at `steps` where the installed LeRobot can: 0.7's
+    `--eval.max_episode_steps` (meant for quick end-to-end checks); none on 0.4, whose env runs its own
+    length."""
+    from lerobot.configs.default import EvalConfig  # noqa: PLC0415 - read only when a command is built
+
+    fields = {field.name for field in dataclasses.fields(EvalConfig)}
+    return [f"--eval.max_episode_steps={steps}"] if "max_episode_steps" in fields else []
 
 
 def write_tiny_dataset(

@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from helpers import TINY_POLICY_FLAGS
+from helpers import TINY_POLICY_FLAGS, eval_step_cap_flags
 from lerobot_meat.compat import tracking_off_flags
 from lerobot_meat.envs.configs import MetaworldStateEnvConfig
 from lerobot_meat.envs.metaworld_state import MetaworldStateEnv, expert_policy, make_metaworld_env
@@ -187,10 +187,11 @@ def test_a_checkpoint_trained_on_the_corner2_image_runs_in_lerobots_own_metaworl
         *tracking_off_flags())  # fmt: skip
     checkpoint = train / "checkpoints" / "000002" / "pretrained_model"
     out = tmp_path / "eval"
-    # One episode: LeRobot's env runs MetaWorld's 500 steps, each frame through MetaWorld's renderer.
+    # One episode, each frame through MetaWorld's renderer twice (observation, video): 0.7 caps it at 40
+    # steps, 0.4's LeRobot env runs MetaWorld's 500.
     run(f"{BIN}/lerobot-eval", f"--policy.path={checkpoint}", "--env.type=metaworld",
         "--env.task=metaworld-reach-v3", '--rename_map={"observation.image": "observation.images.corner2"}',
-        "--eval.n_episodes=1", "--eval.batch_size=1", "--policy.device=cpu",
+        "--eval.n_episodes=1", "--eval.batch_size=1", *eval_step_cap_flags(40), "--policy.device=cpu",
         f"--output_dir={out}")  # fmt: skip
     metrics = json.loads((out / "eval_info.json").read_text())["per_task"][0]["metrics"]
     assert len(metrics["max_rewards"]) == 1
