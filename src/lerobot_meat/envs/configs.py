@@ -16,6 +16,7 @@ from lerobot_meat.tasks import (
     KITCHEN_COMPLETE_TASKS,
     METAWORLD_TASKS,
     TASKS,
+    TaskSpec,
     kitchen_instruction,
     kitchen_subtasks,
     task_for_gym_id,
@@ -84,7 +85,7 @@ class LabEnvConfig:
     """What the lab's env configs share, mixed in before LeRobot's `EnvConfig`: their observation fields as
     the lab's one observation spec, the task's features, and the lazily registered gym id."""
 
-    def _task_spec(self):
+    def _task_spec(self) -> TaskSpec:
         """The task `env.task` names, checked to be one of this env type's tasks."""
         gym_ids = [spec.gym_id for spec in TASKS.values() if spec.env_type == self.type]
         if self.task not in gym_ids:
