@@ -62,3 +62,16 @@ def test_the_seeds_command_sizes_every_pair(capsys):
     error = refused("--rates={act: [0.2, 0.3]}", "--episodes=50", "--compare=[[meat, act]]")
     assert error == "lerobot-meat-experiment seeds: error: --compare names ['meat'], which have no rates: " \
         "pairs of ['act']\n"  # fmt: skip
+
+
+def test_the_seeds_command_leaves_out_models_with_one_seed_unless_compared(capsys):
+    from lerobot_meat.experiments.cli import main
+
+    rates = {"act": [0.24, 0.16, 0.10], "meat": [0.34, 0.24, 0.22], "meat_aux_free": [0.30]}
+    argv = ["seeds", f"--rates={rates}", "--episodes=50"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "left out until they have 2 seeds: ['meat_aux_free']" in out
+    assert "| meat | act |" in out and "| meat_aux_free |" not in out
+    assert main([*argv, "--compare=[[meat_aux_free, act]]"]) == 2
+    assert "meat_aux_free: the spread between seeds needs at least 2 seeds, got 1" in capsys.readouterr().err
