@@ -9,6 +9,7 @@ from importlib.util import find_spec
 from pathlib import Path
 
 import numpy as np
+from lerobot.configs.default import EvalConfig
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -35,8 +36,6 @@ def eval_step_cap_flags(steps: int) -> list[str]:
     """The `lerobot-eval` flags that cap each episode at `steps` where the installed LeRobot can: 0.7's
     `--eval.max_episode_steps` (meant for quick end-to-end checks); none on 0.4, whose env runs its own
     length."""
-    from lerobot.configs.default import EvalConfig  # noqa: PLC0415 - read only when a command is built
-
     fields = {field.name for field in dataclasses.fields(EvalConfig)}
     return [f"--eval.max_episode_steps={steps}"] if "max_episode_steps" in fields else []
 

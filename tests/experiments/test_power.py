@@ -70,8 +70,14 @@ def test_the_seeds_command_leaves_out_models_with_one_seed_unless_compared(capsy
     rates = {"act": [0.24, 0.16, 0.10], "meat": [0.34, 0.24, 0.22], "meat_aux_free": [0.30]}
     argv = ["seeds", f"--rates={rates}", "--episodes=50"]
     assert main(argv) == 0
-    out = capsys.readouterr().out
-    assert "left out until they have 2 seeds: ['meat_aux_free']" in out
-    assert "| meat | act |" in out and "| meat_aux_free |" not in out
+    captured = capsys.readouterr()
+    assert "left out until they have 2 seeds: ['meat_aux_free']" in captured.err
+    assert "| meat | act |" in captured.out and "| meat_aux_free |" not in captured.out
     assert main([*argv, "--compare=[[meat_aux_free, act]]"]) == 2
     assert "meat_aux_free: the spread between seeds needs at least 2 seeds, got 1" in capsys.readouterr().err
+    # the reference itself has one seed: no pair is left, the spreads of the others are still sized
+    assert main(["seeds", "--rates={act: [0.3], meat: [0.2, 0.3]}", "--episodes=50"]) == 0
+    captured = capsys.readouterr()
+    assert "| meat | 2 |" in captured.out and "| act |" not in captured.out
+    assert main(["seeds", "--rates={act: [0.3], meat: [0.2]}", "--episodes=50"]) == 2
+    assert "no model has 2 seeds yet" in capsys.readouterr().err

@@ -87,10 +87,10 @@ class LabEnvConfig:
 
     def _task_spec(self) -> TaskSpec:
         """The task `env.task` names, checked to be one of this env type's tasks."""
-        gym_ids = [spec.gym_id for spec in TASKS.values() if spec.env_type == self.type]
-        if self.task not in gym_ids:
-            raise ValueError(f"`env.task` must be one of {gym_ids}, got {self.task!r}")
-        return task_for_gym_id(self.task)
+        specs = {spec.gym_id: spec for spec in TASKS.values() if spec.env_type == self.type}
+        if self.task not in specs:
+            raise ValueError(f"`env.task` must be one of {list(specs)}, got {self.task!r}")
+        return specs[self.task]
 
     def _set_task_features(self, spec, env_state_size: int | None = None) -> None:
         """Check the observation against the task, then fill fps, episode length and the features."""

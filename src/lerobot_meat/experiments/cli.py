@@ -220,14 +220,17 @@ def seeds(config: SeedsConfig) -> None:
         unknown = sorted({m for pair in pairs for m in pair} - set(rates))
         if unknown:
             raise CommandError(f"--compare names {unknown}, which have no rates: pairs of {sorted(rates)}")
+        sized = list(dict.fromkeys(m for pair in pairs for m in pair))
     else:  # the default comparisons: those whose models have a spread to measure yet
         single = sorted(m for m, values in rates.items() if len(values) < 2)
         if single:
-            print(f"left out until they have 2 seeds: {single}")
+            print(f"left out until they have 2 seeds: {single}", file=sys.stderr)
+        sized = [m for m in rates if m not in single]
+        if not sized:
+            raise CommandError(f"no model has 2 seeds yet, so no spread to measure: {sorted(rates)}")
         pairs = [pair for pair in pairs if not set(pair) & set(single)]
-    compared = list(dict.fromkeys(m for pair in pairs for m in pair))
     try:
-        spreads = {name: seed_spread(name, rates[name], episodes) for name in compared or rates}
+        spreads = {name: seed_spread(name, rates[name], episodes) for name in sized}
     except ValueError as error:
         raise CommandError(str(error)) from error
     print(
