@@ -204,3 +204,11 @@ class GraphRecorder:
                 if name in ("item", "tolist") or "_local_scalar_dense" in name:
                     reads.append(name)
         return reads
+
+
+def process_alive(pid: int) -> bool:
+    """The process exists and is not a zombie (Linux: read from /proc)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False

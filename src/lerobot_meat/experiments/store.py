@@ -59,8 +59,16 @@ class RunStore:
     def dataset_logs(self, task: str) -> Path:
         return self.root / "data" / f"{task}.logs"
 
+    def dataset_lock(self, task: str) -> Path:
+        """Held while the task's dataset is recorded (`executors.locks`)."""
+        return self.root / "data" / f"{task}.lock"
+
     def run_dir(self, run: Run) -> Path:
         return self.root / "runs" / run.task / run.model / f"seed_{run.seed}"
+
+    def run_lock(self, run: Run) -> Path:
+        """Held while a job writes the run directory (`executors.locks`)."""
+        return self.run_dir(run) / ".lock"
 
     def checkpoint(self, run: Run) -> Path:
         return self.run_dir(run) / CHECKPOINT

@@ -22,16 +22,12 @@ from pathlib import Path
 import pytest
 import ray  # the `ray` extra, which `make test` installs
 
+from helpers import process_alive
 from lerobot_meat.experiments import LocalExecutor, execute_plan, parse_plan, write_results
 from lerobot_meat.experiments.cli import RUN, main, make_executor
 from lerobot_meat.experiments.executors import ExecutorError, Job
-from lerobot_meat.experiments.executors.ray import (
-    LockTimeoutError,
-    RayExecutor,
-    _take_startable,
-    ctrl_c_flag,
-    directory_lock,
-)
+from lerobot_meat.experiments.executors.locks import directory_lock
+from lerobot_meat.experiments.executors.ray import RayExecutor, _take_startable, ctrl_c_flag
 from lerobot_meat.experiments.store import RunStore
 
 FAKE_CLIS_PATH = Path(__file__).with_name("fake_clis.py")
@@ -86,14 +82,6 @@ def statuses(out: Path) -> dict[str, dict]:
         str(path.parent.relative_to(out / "runs")): json.loads(path.read_text())
         for path in sorted((out / "runs").glob("*/*/*/status.json"))
     }
-
-
-def alive(pid: int) -> bool:
-    """The process exists and is not a zombie."""
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 # --- without a cluster ------------------------------------------------------------------------------------
@@ -163,53 +151,6 @@ def test_the_plans_executor_section_is_used_and_the_flags_override_it(plan_dict)
     assert (executor.cpus_per_run, executor.max_parallel, executor._gpus(job)) == (2, 1, 0.5)
     local = make_executor(plan, RUN.parse(["--plan=plan.yaml", "--executor.type=local"]))
     assert isinstance(local, LocalExecutor)
-
-
-def test_a_directory_lock_is_exclusive_and_held_by_the_commands_it_is_passed_to(tmp_path):
-    lock = tmp_path / ".lock"
-    with directory_lock(lock) as fd:
-        with pytest.raises(LockTimeoutError, match="is still locked after 1 s"), directory_lock(lock, 1.0):
-            pass
-        # A command holding the lock outlives the job's own descriptor.
-        child = subprocess.Popen(["sleep", "30"], pass_fds=(fd,))
-    try:
-        with pytest.raises(LockTimeoutError), directory_lock(lock, 1.0):
-            pass
-    finally:
-        child.kill()
-        child.wait()
-    with directory_lock(lock, 1.0):
-        pass  # free once the command is gone
-
-
-@pytest.mark.slow  # the stand-in worker imports the package: seconds on a loaded 2-core machine
-def test_a_command_dies_with_the_worker_that_started_it(tmp_path):
-    """A stand-in worker process starts `sleep` through `LockedRunner` and is SIGKILLed: the sleep must go."""
-    pid_file = tmp_path / "pid"
-    code = f"""
-import os, sys
-from pathlib import Path
-from lerobot_meat.experiments.executors.ray import LockedRunner, directory_lock
-with directory_lock(Path({str(tmp_path / ".lock")!r})) as fd:
-    cmd = ["sh", "-c", "echo $$ > {pid_file}; exec sleep 60"]
-    LockedRunner(fd)(cmd, Path(os.devnull), Path(os.devnull), None)
-"""
-    worker = subprocess.Popen([sys.executable, "-c", code])
-    deadline = time.monotonic() + 30
-    while not (pid_file.exists() and pid_file.read_text().strip()) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    command = int(pid_file.read_text())
-    worker.kill()
-    worker.wait()
-    deadline = time.monotonic() + 10
-    while alive(command) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    survived = alive(command)
-    if survived:
-        os.kill(command, signal.SIGKILL)
-    assert not survived, "the command outlived its worker"
-    with directory_lock(tmp_path / ".lock", 5.0):
-        pass
 
 
 def test_a_ctrl_c_that_something_swallowed_is_still_seen_by_the_driver():
@@ -363,7 +304,8 @@ def wait_for(condition, timeout_s: float, what: str) -> None:
 
 def writers_alive(events: Path) -> list[int]:
     """Fake CLI processes that started and are still alive."""
-    return [int(event[4]) for event in read_events(events) if event[1] == "start" and alive(int(event[4]))]
+    started = [int(event[4]) for event in read_events(events) if event[1] == "start"]
+    return [pid for pid in started if process_alive(pid)]
 
 
 @pytest.mark.slow  # two driver processes, each importing the package and connecting to the cluster

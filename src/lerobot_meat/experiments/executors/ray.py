@@ -14,11 +14,9 @@ themselves, so it must be storage every node sees at the same absolute path.
 
 Nothing is lost when a driver or worker dies, and no two processes ever write one directory:
 
-- a job holds an exclusive lock on its run directory (`.lock`, `flock`) while it runs, and so does a
-  recording on its dataset, so a second driver, or a retry while a lost attempt is still dying, waits;
-- the lock is passed on to the commands the job starts, which are killed when their worker dies
-  (`PR_SET_PDEATHSIG`), so an orphaned `lerobot-train` can neither outlive the lock nor write beside a
-  new attempt;
+- jobs and recordings run under their directory's lock (`executors.locks`, as with the local executor), so a
+  second driver, or a retry while a lost attempt is still dying, waits; the commands a job starts hold the
+  lock too and are killed when their worker dies;
 - Ctrl-C on the driver cancels (kills) every outstanding task; a run is marked done only by the job that
   finished its last stage, so an interrupted run is retried by the next invocation.
 
@@ -27,10 +25,6 @@ Nothing is lost when a driver or worker dies, and no two processes ever write on
 
 from __future__ import annotations
 
-import ctypes
-import errno
-import fcntl
-import os
 import signal
 import socket
 import threading
@@ -42,26 +36,22 @@ from pathlib import Path
 from typing import Any
 
 from lerobot_meat.experiments.commands import source_run
-from lerobot_meat.experiments.executors.base import (
-    Executor,
-    ExecutorError,
-    Job,
-    dataset_line,
-    record_dataset,
-    run_job,
+from lerobot_meat.experiments.executors.base import Executor, ExecutorError, Job, dataset_line
+from lerobot_meat.experiments.executors.locks import (
+    LOCK_WAIT_S,
+    LockedRunner,
+    RunnerFactory,
+    record_dataset_locked,
+    run_job_locked,
+    unrecorded_failure,
 )
-from lerobot_meat.experiments.stages import CommandRunner, subprocess_runner
-from lerobot_meat.experiments.store import DatasetStatus, RunStatus, now, read_run_status
+from lerobot_meat.experiments.store import DatasetStatus, RunStatus
 from lerobot_meat.extras import missing_extra
 
-LOCK_NAME = ".lock"
-# How long a job waits for its run directory's lock: long enough for a lost attempt's commands to die.
-LOCK_WAIT_S = 120.0
 # A Ray task that dies with its worker (OOM kill, lost node) is retried this often by Ray itself; a failed
 # command is not a Ray failure and is recorded by the job, as the local executor does.
 MAX_RETRIES = 1
 ADDRESS_CHECK_TIMEOUT_S = 5.0
-PR_SET_PDEATHSIG = 1
 
 
 def import_ray() -> Any:
@@ -110,123 +100,6 @@ def check_output_dir(root: Path) -> None:
             f"--output_dir={root} does not exist; create it on the shared storage first (mkdir -p), "
             f"so that a typo in a mount point is not taken for a new, node-local directory"
         )
-
-
-# --- the worker side --------------------------------------------------------------------------------------
-class LockTimeoutError(RuntimeError):
-    """Another live process holds the lock of a directory this job would write."""
-
-
-@contextmanager
-def directory_lock(path: Path, wait_s: float | None = LOCK_WAIT_S) -> Iterator[int]:
-    """Hold an exclusive `flock` on `path` (created if needed); yields the lock's file descriptor.
-
-    Raises `LockTimeoutError` when the lock stays taken for `wait_s` seconds (None: wait as long as it
-    takes), and `ExecutorError` when the file system cannot lock at all. The lock goes when the last
-    process holding the descriptor (this one, or a command it was passed to) exits.
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        deadline = None if wait_s is None else time.monotonic() + wait_s
-        while True:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                break
-            except OSError as error:
-                if error.errno not in (errno.EAGAIN, errno.EACCES):
-                    code = errno.errorcode.get(error.errno, error.errno)
-                    raise ExecutorError(
-                        f"cannot lock {path} ({code}: {error.strerror}); the output directory must be on a "
-                        "file system with working flock (for NFS: a lock daemon)"
-                    ) from error
-                if deadline is not None and time.monotonic() > deadline:
-                    raise LockTimeoutError(
-                        f"{path} is still locked after {wait_s:.0f} s: another process writes this directory"
-                    ) from error
-                time.sleep(0.5)
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{socket.gethostname()} {os.getpid()} {now()}\n".encode())
-        yield fd
-    finally:
-        os.close(fd)
-
-
-def _die_with_parent(parent: int) -> Callable[[], None]:
-    libc = ctypes.CDLL(None, use_errno=True)  # looked up before the fork: the child only calls it
-
-    def preexec() -> None:
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
-        if os.getppid() != parent:  # the parent died between fork and prctl
-            os._exit(1)
-
-    return preexec
-
-
-class LockedRunner:
-    """A `CommandRunner` for a job on a Ray worker: the command inherits the job's directory lock and is
-    killed when the worker dies (Linux), so it cannot outlive the job and write beside a later attempt."""
-
-    def __init__(self, lock_fd: int):
-        self.lock_fd = lock_fd
-
-    def __call__(self, cmd: Sequence[str], stdout: Path, stderr: Path, timeout: float | None) -> int:
-        return subprocess_runner(
-            cmd, stdout, stderr, timeout, pass_fds=(self.lock_fd,), preexec_fn=_die_with_parent(os.getpid())
-        )
-
-
-RunnerFactory = Callable[[int], CommandRunner]  # the lock's file descriptor -> the job's command runner
-
-
-def record_task(
-    job: Job, task: str, runner_factory: RunnerFactory = LockedRunner, lock_wait_s: float | None = None
-) -> DatasetStatus:
-    """A Ray task: record `task`'s dataset under its lock. A second driver waits as long as the recording
-    (or conversion) holding it takes, then finds the dataset complete."""
-    plan, store = job.plan, job.store
-    try:
-        with directory_lock(store.dataset_status(task).with_name(f"{task}{LOCK_NAME}"), lock_wait_s) as fd:
-            return record_dataset(plan, store, task, runner_factory(fd))
-    except LockTimeoutError as error:
-        return DatasetStatus(task, "failed", error=str(error))  # not written: the lock holder owns it
-
-
-def job_task(
-    job: Job,
-    dataset: DatasetStatus,
-    runner_factory: RunnerFactory = LockedRunner,
-    lock_wait_s: float = LOCK_WAIT_S,
-) -> RunStatus:
-    """A Ray task: `run_job` under the run directory's lock; a run another attempt finished meanwhile is
-    returned as it is."""
-    directory = job.store.run_dir(job.run)
-    try:
-        with directory_lock(directory / LOCK_NAME, lock_wait_s) as fd:
-            previous = read_run_status(job.store, job.run)
-            if previous is not None and previous.done:
-                previous.skipped = True
-                return previous
-            return run_job(job, dataset, runner_factory(fd))
-    except LockTimeoutError as error:
-        # Not written: the status belongs to the process that holds the lock.
-        return _unrecorded_failure(job, "lock", str(error))
-
-
-def _unrecorded_failure(job: Job, stage: str, error: str) -> RunStatus:
-    run = job.run
-    return RunStatus(
-        run=run.id,
-        status="failed",
-        task=run.task,
-        model=run.model,
-        policy_type=job.plan.models[run.model].type,
-        seed=run.seed,
-        eval_seed=job.plan.eval.seed,
-        finished_at=now(),
-        failed_stage=stage,
-        error=error,
-    )
 
 
 # --- the driver side --------------------------------------------------------------------------------------
@@ -350,8 +223,8 @@ class RayExecutor(Executor):
         from tqdm import tqdm
 
         ray = self.ray
-        record = ray.remote(record_task)
-        remote_job = ray.remote(job_task)
+        record = ray.remote(record_dataset_locked)
+        remote_job = ray.remote(run_job_locked)
         by_task: dict[str, list[Job]] = {}
         for job in jobs:
             by_task.setdefault(job.run.task, []).append(job)
@@ -420,7 +293,7 @@ class RayExecutor(Executor):
         started = 0
         for job in jobs:
             with suppress(OSError):
-                lock = job.store.run_dir(job.run) / LOCK_NAME
+                lock = job.store.run_lock(job.run)
                 started += lock.stat().st_mtime >= submitted[job.id] - 1  # 1 s of file-system clock slack
         bar.set_postfix(counts, running=started, queued=len(jobs) - started + held)
 
@@ -438,7 +311,7 @@ class RayExecutor(Executor):
         except self.ray.exceptions.RayError as error:
             # The worker died (twice, with Ray's retry): the job could not write a status, and this
             # driver does not write one for it; the next invocation retries the run.
-            return _unrecorded_failure(job, "ray", f"the job's Ray task failed: {error}")
+            return unrecorded_failure(job, "ray", f"the job's Ray task failed: {error}")
 
     def _log_job(self, job: Job, status: RunStatus) -> None:
         where = job.store.run_dir(job.run)
