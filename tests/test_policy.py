@@ -316,20 +316,20 @@ def test_parameter_counts_of_a_config_equal_those_of_its_built_policy():
     from lerobot_meat.model_card import parameter_counts_of
 
     config = tiny_config(n_experts=3, top_k=1)
-    assert parameter_counts_of(config) == parameter_counts(MEATPolicy(config))
+    assert parameter_counts_of(config, MEATPolicy) == parameter_counts(MEATPolicy(config))
 
 
 def test_lerobots_card_renderer_is_wrapped_once_and_leaves_other_policies_alone(card_validation_offline):
     """LeRobot 0.7's free card function renders MEAT's card for MEAT and its own for ACT; 0.4 has none."""
-    from lerobot_meat.compat import install_meat_model_card
+    from lerobot_meat.model_card import install_meat_model_card
 
     train_utils = lerobot_publishing_module()
     if train_utils is None:
-        install_meat_model_card()  # nothing to wrap: must not fail
+        install_meat_model_card(MEATPolicy)  # nothing to wrap: must not fail
         return
-    install_meat_model_card()
+    install_meat_model_card(MEATPolicy)
     wrapped = train_utils.generate_model_card
-    install_meat_model_card()
+    install_meat_model_card(MEATPolicy)
     assert train_utils.generate_model_card is wrapped and wrapped.renders_meat_cards
     from lerobot.policies.act.configuration_act import ACTConfig
 

@@ -32,10 +32,11 @@ Items 1-8 arrived with LeRobot 0.5 / 0.6 and hold on 0.7; items 9-17 are new in 
    The robots need nothing for either; the tests and examples call whichever the installed LeRobot has.
 9. LeRobot 0.7 publishes a trained policy with `publish_trained_model` (`lerobot.common.train_utils`), which
    renders the model card with that module's free function `generate_model_card(model_cfg, cfg,
-   dataset_meta)` and never calls the policy's method: `install_meat_model_card` makes that function
-   append MEAT's section to LeRobot's card for a MEAT config (and leave every other card alone), and is
-   called when the plugin is imported into a process that already holds the module (`lerobot-train`
-   does) and when a MEAT policy is pushed (which publishing does before it renders the card).
+   dataset_meta)` and never calls the policy's method: `model_card.install_meat_model_card` makes that
+   function append MEAT's section to LeRobot's card for a MEAT config (and leave every other card
+   alone), and is called when the plugin is imported into a process that already holds the module
+   (`lerobot-train` does) and when a MEAT policy is pushed (which publishing does before it renders the
+   card).
 10. `lerobot-train` tracks runs with Weights & Biases (`--wandb.*`, off by default) up to 0.6 and with Trackio
    (`--trackio.*`, on by default) on 0.7: `tracking_off_flags()` gives the flag that keeps a run untracked.
 11. `make_env` keys its vector envs by the config's type up to 0.6 and by task suite on 0.7
@@ -63,8 +64,6 @@ Items 1-8 arrived with LeRobot 0.5 / 0.6 and hold on 0.7; items 9-17 are new in 
 """
 
 import dataclasses
-import sys
-from functools import wraps
 from typing import Any
 
 # LeRobot 0.4.4's `DiffusionConfig` defaults for the fields whose defaults LeRobot 0.6 changed.
@@ -100,38 +99,3 @@ def only_vector_env(envs: dict[str, dict[int, Any]]) -> Any:
     if len(vector_envs) != 1:
         raise ValueError(f"expected the vector env of one task, make_env returned {len(vector_envs)}")
     return vector_envs[0]
-
-
-def install_meat_model_card() -> None:
-    """Make LeRobot 0.7's publishing append MEAT's section to the card of MEAT policies (difference 9).
-
-    Does nothing where `lerobot.common.train_utils` is not imported yet or has no `publish_trained_model`
-    (LeRobot 0.4 calls `MEATPolicy.generate_model_card` itself); idempotent.
-    """
-    train_utils = sys.modules.get("lerobot.common.train_utils")
-    if train_utils is None or not hasattr(train_utils, "publish_trained_model"):
-        return
-    lerobot_generate = train_utils.generate_model_card
-    if getattr(lerobot_generate, "renders_meat_cards", False):
-        return
-
-    @wraps(lerobot_generate)
-    def generate_model_card(model_cfg: Any, cfg: Any = None, dataset_meta: Any = None) -> Any:
-        if getattr(model_cfg, "type", None) != "meat":
-            return lerobot_generate(model_cfg, cfg=cfg, dataset_meta=dataset_meta)
-        from lerobot_meat.model_card import parameter_counts_of, with_meat_section  # noqa: PLC0415
-
-        lerobot_card = lerobot_generate(model_cfg, cfg=cfg, dataset_meta=dataset_meta)
-        return with_meat_section(lerobot_card, model_cfg, parameter_counts_of(model_cfg), cfg)
-
-    generate_model_card.renders_meat_cards = True
-    train_utils.generate_model_card = generate_model_card
-
-
-def render_card_with_lerobots_function(model_cfg: Any, cfg: Any = None, dataset_meta: Any = None) -> Any:
-    """The card LeRobot 0.7's publishing renders for this config (MEAT's section included, difference 9),
-    for `MEATPolicy.generate_model_card` where `PreTrainedPolicy` has no such method to extend."""
-    from lerobot.common import train_utils  # noqa: PLC0415 - LeRobot 0.7 only
-
-    install_meat_model_card()
-    return train_utils.generate_model_card(model_cfg, cfg=cfg, dataset_meta=dataset_meta)

@@ -2,11 +2,13 @@
 
 One builder for every line: `MEATPolicy.generate_model_card` passes it the card LeRobot 0.4's policy method
 renders, and the free function LeRobot 0.7's publishing calls passes it that function's card
-(`compat.install_meat_model_card`). LeRobot's sections (dataset, features, commands) stay as LeRobot writes
-them; MEAT adds what MEAT is, its MoE settings and parameter counts, and the paper.
+(`install_meat_model_card`, compat item 9). LeRobot's sections (dataset, features, commands) stay as
+LeRobot writes them; MEAT adds what MEAT is, its MoE settings and parameter counts, and the paper.
 """
 
 import copy
+import sys
+from functools import wraps
 from importlib.resources import files
 from typing import Any
 
@@ -37,15 +39,13 @@ def parameter_counts(policy: Any) -> dict[str, int]:
     return {"total": total, "active_per_token": total - inactive}
 
 
-def parameter_counts_of(config: MEATConfig) -> dict[str, int]:
-    """`parameter_counts` of the policy a config describes, built on the meta device (no memory, no weights
-    downloaded: the backbone's pretrained weights do not change its size)."""
-    from lerobot_meat.modeling_meat import MEATPolicy  # noqa: PLC0415 - modeling imports this module
-
+def parameter_counts_of(config: MEATConfig, policy_class: type) -> dict[str, int]:
+    """`parameter_counts` of the `policy_class` (`MEATPolicy`) a config describes, built on the meta device
+    (no memory, no weights downloaded: the backbone's pretrained weights do not change its size)."""
     config = copy.deepcopy(config)
     config.pretrained_backbone_weights = None
     with torch.device("meta"):
-        return parameter_counts(MEATPolicy(config))
+        return parameter_counts(policy_class(config))
 
 
 def meat_section(config: MEATConfig, counts: dict[str, int], cfg: Any = None) -> str:
@@ -84,3 +84,39 @@ def with_meat_section(
     card = ModelCard(f"---\n{lerobot_card.data.to_yaml()}\n---\n{body}\n\n{section}")
     card.data.tags = sorted(set(card.data.tags or []) | set(MEAT_TAGS))
     return card
+
+
+def install_meat_model_card(policy_class: type) -> None:
+    """Make LeRobot 0.7's publishing append MEAT's section to the card of MEAT policies (compat item 9), whose
+    parameters it counts on a `policy_class` (`MEATPolicy`) built for the config.
+
+    Does nothing where `lerobot.common.train_utils` is not imported yet or has no `publish_trained_model`
+    (LeRobot 0.4 calls `MEATPolicy.generate_model_card` itself); idempotent.
+    """
+    train_utils = sys.modules.get("lerobot.common.train_utils")
+    if train_utils is None or not hasattr(train_utils, "publish_trained_model"):
+        return
+    lerobot_generate = train_utils.generate_model_card
+    if getattr(lerobot_generate, "renders_meat_cards", False):
+        return
+
+    @wraps(lerobot_generate)
+    def generate_model_card(model_cfg: Any, cfg: Any = None, dataset_meta: Any = None) -> Any:
+        if getattr(model_cfg, "type", None) != "meat":
+            return lerobot_generate(model_cfg, cfg=cfg, dataset_meta=dataset_meta)
+        lerobot_card = lerobot_generate(model_cfg, cfg=cfg, dataset_meta=dataset_meta)
+        return with_meat_section(lerobot_card, model_cfg, parameter_counts_of(model_cfg, policy_class), cfg)
+
+    generate_model_card.renders_meat_cards = True
+    train_utils.generate_model_card = generate_model_card
+
+
+def render_card_with_lerobots_function(
+    policy_class: type, model_cfg: MEATConfig, cfg: Any = None, dataset_meta: Any = None
+) -> ModelCard:
+    """The card LeRobot 0.7's publishing renders for this config (MEAT's section included, compat item 9),
+    for `MEATPolicy.generate_model_card` where `PreTrainedPolicy` has no such method to extend."""
+    from lerobot.common import train_utils  # noqa: PLC0415 - LeRobot 0.7 only
+
+    install_meat_model_card(policy_class)
+    return train_utils.generate_model_card(model_cfg, cfg=cfg, dataset_meta=dataset_meta)

@@ -17,10 +17,14 @@ from lerobot.utils.constants import PRETRAINED_MODEL_DIR, TRAINING_STATE_DIR
 from torch import Tensor, nn
 
 from lerobot_meat.checkpoints import CheckedWeights
-from lerobot_meat.compat import install_meat_model_card, render_card_with_lerobots_function
 from lerobot_meat.configuration_meat import MEATConfig
 from lerobot_meat.extras import missing_extra
-from lerobot_meat.model_card import parameter_counts, with_meat_section
+from lerobot_meat.model_card import (
+    install_meat_model_card,
+    parameter_counts,
+    render_card_with_lerobots_function,
+    with_meat_section,
+)
 from lerobot_meat.moe import FeedForward, SparseMoE
 from lerobot_meat.routing_health import HEALTH_KEYS, CollapseMonitor, routing_health_tensors
 
@@ -236,14 +240,14 @@ class MEATPolicy(CheckedWeights, ACTPolicy):
         """
         lerobot_method = getattr(super(), "generate_model_card", None)
         if lerobot_method is None:  # LeRobot 0.7 renders cards with a free function (compat item 9)
-            return render_card_with_lerobots_function(self.config, cfg, dataset_meta)
+            return render_card_with_lerobots_function(type(self), self.config, cfg, dataset_meta)
         lerobot_card = lerobot_method(dataset_repo_id, model_type, license, tags)
         return with_meat_section(lerobot_card, self.config, parameter_counts(self), cfg)
 
     def push_to_hub(self, *args: Any, **kwargs: Any) -> Any:
         """Hub push of the weights and config; on LeRobot 0.7 publishing renders the card right after this,
-        so MEAT's card renderer is put in place first (`compat.install_meat_model_card`)."""
-        install_meat_model_card()
+        so MEAT's card renderer is put in place first (`model_card.install_meat_model_card`)."""
+        install_meat_model_card(type(self))
         return super().push_to_hub(*args, **kwargs)
 
 
