@@ -91,7 +91,8 @@ def install_meat_model_card(policy_class: type) -> None:
     parameters it counts on a `policy_class` (`MEATPolicy`) built for the config.
 
     Does nothing where `lerobot.common.train_utils` is not imported yet or has no `publish_trained_model`
-    (LeRobot 0.4 calls `MEATPolicy.generate_model_card` itself); idempotent.
+    (LeRobot 0.4 calls `MEATPolicy.generate_model_card` itself); idempotent: the class of the first call
+    counts the parameters of every MEAT card after it.
     """
     train_utils = sys.modules.get("lerobot.common.train_utils")
     if train_utils is None or not hasattr(train_utils, "publish_trained_model"):

@@ -163,7 +163,7 @@ def exclusive_writer(root: Path) -> Iterator[None]:
     except ImportError:
         yield
         return
-    # Not `<root>.lock`: the Ray executor holds that one around the whole recording command.
+    # Not `<root>.lock`: the harness's executors hold that one around the whole recording command.
     lock = root.with_name(root.name + ".partial.lock")
     lock.parent.mkdir(parents=True, exist_ok=True)
     fd = _lock_the_current_file(lock, root)

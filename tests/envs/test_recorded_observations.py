@@ -9,7 +9,7 @@ import numpy as np
 import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.envs import utils as env_utils
-from lerobot.envs.factory import make_env
+from lerobot.envs.factory import make_env, make_env_pre_post_processors
 
 from lerobot_meat.compat import only_vector_env
 from lerobot_meat.datasets.scripted.kitchen_recorder import KitchenRecordingConfig, record_kitchen_dataset
@@ -24,14 +24,16 @@ KEYS = ("observation.state", "observation.environment_state")
 
 def evaluated_observation(env_cfg, seed: int) -> dict[str, torch.Tensor]:
     """The first observation of an episode as `lerobot-eval` builds it: LeRobot's env factory, a seeded
-    reset of the vector env, and the preparation `lerobot-eval` picks (0.7's vector envs return the policy's
-    keys, which it only turns into tensors; 0.4's return the env's keys, which it maps)."""
+    reset of the vector env, the preparation `lerobot-eval` picks (0.7's vector envs return the policy's
+    keys, which it only turns into tensors; 0.4's return the env's keys, which it maps), then the env's own
+    preprocessor (an identity for the lab's envs, applied for when that changes)."""
     env = only_vector_env(make_env(env_cfg, n_envs=1))
     try:
         observation, _ = env.reset(seed=[seed])
         canonical = env.metadata.get("canonical_observations", False)
         prepare = env_utils.prepare_canonical_observation if canonical else env_utils.preprocess_observation
-        return prepare(observation)
+        env_preprocessor, _ = make_env_pre_post_processors(env_cfg, None)
+        return env_preprocessor(prepare(observation))
     finally:
         env.close()
 

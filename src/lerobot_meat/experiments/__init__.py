@@ -12,7 +12,7 @@ settings and models; every (task, model, seed) is a run with its own directory, 
 - `store`: the run store (`RunStore`: where every output of a plan goes) and the `status.json` records
   (`RunStatus`, `DatasetStatus`).
 - `executors`: `Executor`, the job-level interface, with `Job`, `record_dataset` and `run_job`;
-  `LocalExecutor` runs jobs one after another here.
+  `LocalExecutor` runs jobs one after another here, under the directory locks of `executors.locks`.
 - `execute`: `execute_plan` picks the runs that still need work and hands them to an executor; `dry_run`.
 - `aggregate`: Table 1, Table 3 and bootstrap differences as typed records (`Results`).
 - `report`: `results.md` / `results.json` from those records.

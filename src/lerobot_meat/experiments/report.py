@@ -11,7 +11,7 @@ from lerobot_meat.experiments.aggregate import (
     collect_chunk_errors,
 )
 from lerobot_meat.experiments.plan import Plan
-from lerobot_meat.experiments.store import RunStore, error_line, write_json
+from lerobot_meat.experiments.store import RunStore, error_line, write_json, write_text_atomically
 from lerobot_meat.tasks import TASKS
 
 
@@ -165,7 +165,7 @@ def write_results(
     results = aggregate_plan(plan, store.root, n_boot)
     store.root.mkdir(parents=True, exist_ok=True)
     write_json(store.results_json, results.to_dict())
-    store.results_md.write_text(results_markdown(results, f"Experiment {plan.name}"))
+    write_text_atomically(store.results_md, results_markdown(results, f"Experiment {plan.name}"))
     for task, models in collect_chunk_errors(plan, store).items():
         from lerobot_meat.evaluation.chunk_error_report import plot_error_by_position
 

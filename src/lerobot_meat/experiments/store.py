@@ -4,8 +4,10 @@
     <output_dir>/data/<task>/                     the task's scripted dataset (LeRobotDataset)
     <output_dir>/data/<task>.status.json          its recording status
     <output_dir>/data/<task>.logs/                the recorder's command and stdout / stderr
+    <output_dir>/data/<task>.lock                 held while the dataset is recorded (`executors.locks`)
     <output_dir>/runs/<task>/<model>/seed_<seed>/ one run: commands.json, status.json, <stage>.std*.log,
-                                                  train/, eval/, eval_info.json, routing/
+                                                  train/, eval/, eval_info.json, routing/, and .lock, held
+                                                  while a job writes the run
     <output_dir>/results.{json,md}                the aggregated tables
 
 Every JSON file is written next to its target and renamed into place, so an interrupted invocation never
@@ -96,17 +98,22 @@ def now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
-def write_json(path: Path, data: Any) -> None:
-    """Write `data` as JSON atomically: a temporary file of this writer's own, renamed over the target (two
-    drivers writing one file never see each other's half-written one)."""
+def write_text_atomically(path: Path, text: str) -> None:
+    """Write `text` through a temporary file of this writer's own, renamed over the target (two processes
+    writing one file never see each other's half-written one)."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "w") as file:
-            file.write(json.dumps(data, indent=2, default=str) + "\n")
+            file.write(text)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write `data` as JSON atomically (`write_text_atomically`)."""
+    write_text_atomically(path, json.dumps(data, indent=2, default=str) + "\n")
 
 
 class _StatusRecord:

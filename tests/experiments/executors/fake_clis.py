@@ -1,4 +1,4 @@
-"""Fake CLIs for the Ray executor's tests, real processes started through the executor's `LockedRunner`.
+"""Fake CLIs for the executors' tests, real processes started through the executors' `LockedRunner`.
 
 `python fake_clis.py NAME --flag=value ...` stands for the CLI NAME (lerobot-meat-scripted, lerobot-train,
 lerobot-eval, lerobot-meat-routing): it sleeps, then writes what the real one would. While it runs it holds
@@ -28,7 +28,7 @@ class FakeCLIRunner:
     """A runner factory's product: the real command line, but the program replaced by this script."""
 
     def __init__(self, lock_fd: int, sleep_s: float = 0.5, events: str = ""):
-        from lerobot_meat.experiments.executors.ray import LockedRunner
+        from lerobot_meat.experiments.executors.locks import LockedRunner
 
         self.locked = LockedRunner(lock_fd)
         self.sleep_s, self.events = sleep_s, events

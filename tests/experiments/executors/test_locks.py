@@ -37,6 +37,7 @@ def test_a_directory_lock_is_exclusive_and_held_by_the_commands_it_is_passed_to(
 
 
 @pytest.mark.slow  # the stand-in process imports the package: seconds on a loaded 2-core machine
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the parent-death signal is Linux's")
 def test_a_command_dies_with_the_process_that_started_it(tmp_path):
     """A stand-in executor starts `sleep` through `LockedRunner` and is SIGKILLed: the sleep must go."""
     pid_file = tmp_path / "pid"
@@ -80,7 +81,7 @@ def test_a_run_another_process_holds_fails_at_lock_and_keeps_its_files(tmp_path,
         statuses = execute_plan(plan, tmp_path, executor=executor)
     act, meat = statuses["transfer_cube/act/seed_0"], statuses["transfer_cube/meat/seed_0"]
     assert (act.status, act.failed_stage) == ("failed", "lock")
-    assert "still locked after 1 s: another process writes this directory" in act.error
+    assert f"still locked after 1 s by process {os.getpid()} on " in act.error
     assert meat.done  # the plan goes on
     assert theirs.is_dir(), "a stage removed what the process holding the lock was writing"
     assert not (store.run_dir(held) / "status.json").exists()  # the status is the holder's to write
@@ -92,16 +93,21 @@ def test_a_dataset_being_recorded_elsewhere_is_waited_for_and_not_recorded_again
 ):
     plan, store = parse_plan(plan_dict), RunStore(tmp_path)
     ours, theirs = fake_clis(), fake_clis()
-    result = {}
+    result, lines, waiting = {}, [], threading.Event()
+
+    def log(line: str) -> None:
+        lines.append(line)
+        if "is locked by" in line:
+            waiting.set()
 
     def run_plan() -> None:
-        executor = LocalExecutor(ours, progress=False, log=lambda _: None)
+        executor = LocalExecutor(ours, progress=False, log=log)
         result.update(execute_plan(plan, tmp_path, executor=executor))
 
     with directory_lock(store.dataset_lock("transfer_cube")):  # the other process starts recording
         second = threading.Thread(target=run_plan)
         second.start()
-        time.sleep(1.0)
+        assert waiting.wait(timeout=60), "the second process did not find the dataset's lock taken"
         assert ours.calls == [], "a run started while its dataset was still being recorded"
         record_dataset(plan, store, "transfer_cube", theirs)
     second.join(timeout=60)
@@ -109,6 +115,8 @@ def test_a_dataset_being_recorded_elsewhere_is_waited_for_and_not_recorded_again
     assert ours.names().count("lerobot-meat-scripted") == 0  # found complete once the lock came free
     assert theirs.names() == ["lerobot-meat-scripted"]
     assert json.loads(store.dataset_status("transfer_cube").read_text())["status"] == "done"
+    assert f"transfer_cube.lock is locked by process {os.getpid()} on " in lines[0]
+    assert lines[0].endswith("waiting as long as it takes")
 
 
 def test_a_lock_file_names_its_holder(tmp_path):

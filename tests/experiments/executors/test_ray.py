@@ -175,7 +175,7 @@ def test_the_bar_counts_a_job_as_running_once_a_worker_took_its_lock(tmp_path, p
     plan, store = parse_plan(plan_dict), RunStore(tmp_path)
     started, waiting = (Job(plan, run, store) for run in plan.runs())
     submitted = {started.id: time.time() - 10, waiting.id: time.time() - 10}
-    with directory_lock(store.run_dir(started.run) / ".lock"):
+    with directory_lock(store.run_lock(started.run)):
         bar = Bar()
         RayExecutor._show(bar, {"done": 3, "failed": 1}, [started, waiting], submitted, held=2)
     assert bar.shown == {"done": 3, "failed": 1, "running": 1, "queued": 3}

@@ -8,6 +8,9 @@ work itself is the same everywhere:
 - `run_job(job, dataset, runner)` runs the job's stages (train, eval, routing), each skipped when its output
   is complete, and writes the run's `status.json`.
 
+Executors call them under their directory's lock (`executors.locks`: `record_dataset_locked`,
+`run_job_locked`), so that no two processes ever write one dataset or one run.
+
 Both take the `CommandRunner` that starts the commands, so an executor can run them wherever it likes and
 tests can fake them. Neither raises for a failed command: the failure is recorded in the status they return,
 and the plan goes on.
@@ -158,11 +161,11 @@ class ExecutorError(RuntimeError):
 class Executor(ABC):
     """Runs a plan's jobs and reports each one's status.
 
-    An implementation must record a job's task dataset (`record_dataset`, at most once per task per call)
-    before the job runs, run every job with `run_job`, and yield each job's `RunStatus` when the job ends,
-    in any order. Jobs are independent once their dataset exists, so they may run concurrently, except that a
-    job whose model starts from another's checkpoint (`start_from`) must wait for that run, which the plan
-    lists (and the local executor runs) first.
+    An implementation must record a job's task dataset (`record_dataset_locked`, at most once per task per
+    call) before the job runs, run every job with `run_job_locked`, and yield each job's `RunStatus` when
+    the job ends, in any order. Jobs are independent once their dataset exists, so they may run
+    concurrently, except that a job whose model starts from another's checkpoint (`start_from`) must wait
+    for that run, which the plan lists (and the local executor runs) first.
     """
 
     def check_output_dir(self, root: Path) -> None:  # noqa: B027 - optional hook, a no-op by default

@@ -21,7 +21,8 @@ class LocalExecutor(Executor):
 
     Recordings and jobs hold their directory's lock (`executors.locks`), so several `run` processes may share
     one output directory (`--only` picking different runs, two at a time on a small machine): a second one
-    waits for a dataset being recorded, and fails a run another process is running, stage "lock".
+    waits for a dataset being recorded, and fails a run another process is running, stage "lock"; a lock found
+    taken is logged with its holder.
 
     Args:
         runner: Starts each command (default: a subprocess that holds the job's lock); tests pass a fake one.
@@ -53,9 +54,9 @@ class LocalExecutor(Executor):
             task = job.run.task
             if task not in datasets:
                 # Once per task and call: a recording that failed is not retried for every run.
-                datasets[task] = record_dataset_locked(job, task, self.runner_factory)
+                datasets[task] = record_dataset_locked(job, task, self.runner_factory, log=self.log)
                 self.log(dataset_line(datasets[task]))
-            status = run_job_locked(job, datasets[task], self.runner_factory, self.lock_wait_s)
+            status = run_job_locked(job, datasets[task], self.runner_factory, self.lock_wait_s, self.log)
             if not status.done:
                 self.log(f"{job.id}: FAILED at {status.failed_stage} (see {job.store.run_dir(job.run)})")
             yield status

@@ -10,13 +10,15 @@ removing or overwriting what the first is writing:
 - the lock is passed on to the commands the job starts, which on Linux are killed when the process that
   started them dies (`PR_SET_PDEATHSIG`), so an orphaned `lerobot-train` can neither outlive the lock nor
   write beside a new attempt.
+
+A file system without a working `flock` (NFS without a lock daemon) is refused at the first lock
+(`ExecutorError`); where `fcntl` is missing (Windows) nothing is locked, as in `lerobot_meat.outputs`.
 """
 
 from __future__ import annotations
 
 import ctypes
 import errno
-import fcntl
 import os
 import signal
 import socket
@@ -30,6 +32,11 @@ from lerobot_meat.experiments.executors.base import ExecutorError, Job, record_d
 from lerobot_meat.experiments.stages import CommandRunner, subprocess_runner
 from lerobot_meat.experiments.store import DatasetStatus, RunStatus, now, read_run_status
 
+try:
+    import fcntl
+except ImportError:  # Windows: no flock
+    fcntl = None
+
 # How long a job waits for its run directory's lock: long enough for a lost attempt's commands to die.
 LOCK_WAIT_S = 120.0
 PR_SET_PDEATHSIG = 1
@@ -40,18 +47,22 @@ class LockTimeoutError(RuntimeError):
 
 
 @contextmanager
-def directory_lock(path: Path, wait_s: float | None = LOCK_WAIT_S) -> Iterator[int]:
+def directory_lock(
+    path: Path, wait_s: float | None = LOCK_WAIT_S, log: Callable[[str], None] | None = None
+) -> Iterator[int]:
     """Hold an exclusive `flock` on `path` (created if needed); yields the lock's file descriptor.
 
     Raises `LockTimeoutError` when the lock stays taken for `wait_s` seconds (None: wait as long as it
-    takes), and `ExecutorError` when the file system cannot lock at all. The lock goes when the last
-    process holding the descriptor (this one, or a command it was passed to) exits.
+    takes), and `ExecutorError` when the file system cannot lock at all. `log` gets one line when the lock
+    is found taken, naming its holder. The lock goes when the last process holding the descriptor (this one,
+    or a command it was passed to) exits.
     """
     path.parent.mkdir(parents=True, exist_ok=True)
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     try:
         deadline = None if wait_s is None else time.monotonic() + wait_s
-        while True:
+        told = False
+        while fcntl is not None:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 break
@@ -64,14 +75,28 @@ def directory_lock(path: Path, wait_s: float | None = LOCK_WAIT_S) -> Iterator[i
                     ) from error
                 if deadline is not None and time.monotonic() > deadline:
                     raise LockTimeoutError(
-                        f"{path} is still locked after {wait_s:.0f} s: another process writes this directory"
+                        f"{path} is still locked after {wait_s:.0f} s by {_holder(path)}: another process "
+                        "writes this directory"
                     ) from error
+                if log is not None and not told:
+                    how_long = "as long as it takes" if wait_s is None else f"up to {wait_s:.0f} s"
+                    log(f"{path} is locked by {_holder(path)}; waiting {how_long}")
+                    told = True
                 time.sleep(0.5)
         os.ftruncate(fd, 0)
         os.write(fd, f"{socket.gethostname()} {os.getpid()} {now()}\n".encode())
         yield fd
     finally:
         os.close(fd)
+
+
+def _holder(path: Path) -> str:
+    """Who holds a lock, from what its holder wrote into the file ("host pid time")."""
+    try:
+        host, pid, since = path.read_text().split()
+    except (OSError, ValueError):
+        return "another process"
+    return f"process {pid} on {host} (since {since})"
 
 
 def _die_with_parent(parent: int) -> Callable[[], None] | None:
@@ -106,13 +131,18 @@ RunnerFactory = Callable[[int], CommandRunner]  # the lock's file descriptor -> 
 
 
 def record_dataset_locked(
-    job: Job, task: str, runner_factory: RunnerFactory = LockedRunner, lock_wait_s: float | None = None
+    job: Job,
+    task: str,
+    runner_factory: RunnerFactory = LockedRunner,
+    lock_wait_s: float | None = None,
+    log: Callable[[str], None] | None = None,
 ) -> DatasetStatus:
     """`record_dataset` under the dataset's lock. A second process waits as long as the recording (or
-    conversion) holding it takes (`lock_wait_s` None), then finds the dataset complete."""
+    conversion) holding it takes (`lock_wait_s` None, what both executors pass), then finds the dataset
+    complete."""
     plan, store = job.plan, job.store
     try:
-        with directory_lock(store.dataset_lock(task), lock_wait_s) as fd:
+        with directory_lock(store.dataset_lock(task), lock_wait_s, log) as fd:
             return record_dataset(plan, store, task, runner_factory(fd))
     except LockTimeoutError as error:
         return DatasetStatus(task, "failed", error=str(error))  # not written: the lock holder owns it
@@ -123,11 +153,12 @@ def run_job_locked(
     dataset: DatasetStatus,
     runner_factory: RunnerFactory = LockedRunner,
     lock_wait_s: float = LOCK_WAIT_S,
+    log: Callable[[str], None] | None = None,
 ) -> RunStatus:
     """`run_job` under the run directory's lock; a run another attempt finished meanwhile is
     returned as it is."""
     try:
-        with directory_lock(job.store.run_lock(job.run), lock_wait_s) as fd:
+        with directory_lock(job.store.run_lock(job.run), lock_wait_s, log) as fd:
             previous = read_run_status(job.store, job.run)
             if previous is not None and previous.done:
                 previous.skipped = True

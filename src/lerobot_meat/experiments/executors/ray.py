@@ -3,20 +3,21 @@
 The driver (the `lerobot-meat-experiment run --executor.type=ray` process) connects to a cluster, or starts a
 local one, and then:
 
-1. submits one recording task per plan task (`record_dataset`: skipped when the dataset is complete),
+1. submits one recording task per plan task (`record_dataset_locked`: skipped when the dataset is
+   complete),
 2. submits that task's jobs only once its recording has ended, at most `max_parallel` jobs at a time, and
    a job that starts from another run's checkpoint (`start_from`) only once that run has ended,
 3. yields each job's `RunStatus` as it ends, with a progress bar over the jobs and a line per job.
 
-Each job runs on a worker with `run_job`, the local executor's unit of work, so a run's stages, commands,
-outputs and `status.json` are the same whichever executor ran it. Workers write into the output directory
-themselves, so it must be storage every node sees at the same absolute path.
+Each job runs on a worker with `run_job_locked`, the local executor's unit of work, so a run's stages,
+commands, outputs and `status.json` are the same whichever executor ran it. Workers write into the output
+directory themselves, so it must be storage every node sees at the same absolute path.
 
 Nothing is lost when a driver or worker dies, and no two processes ever write one directory:
 
 - jobs and recordings run under their directory's lock (`executors.locks`, as with the local executor), so a
   second driver, or a retry while a lost attempt is still dying, waits; the commands a job starts hold the
-  lock too and are killed when their worker dies;
+  lock too and are killed when their worker dies (Linux);
 - Ctrl-C on the driver cancels (kills) every outstanding task; a run is marked done only by the job that
   finished its last stage, so an interrupted run is retried by the next invocation.
 
