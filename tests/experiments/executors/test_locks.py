@@ -88,6 +88,22 @@ def test_a_run_another_process_holds_fails_at_lock_and_keeps_its_files(tmp_path,
     assert not [cmd for cmd in fake.calls if "--policy.type=act" in cmd]
 
 
+def test_a_run_waits_for_the_run_whose_checkpoint_it_starts_from(tmp_path, plan_dict, fake_clis):
+    """Upcycling reads ACT's final checkpoint: while another process still writes ACT's run, MEAT's waits."""
+    plan_dict["models"]["meat"]["start_from"] = "act"
+    plan, store = parse_plan(plan_dict), RunStore(tmp_path)
+    execute_plan(plan, tmp_path, only=["*/act/*"], executor=LocalExecutor(fake_clis(), progress=False))
+    fake = fake_clis()
+    executor = LocalExecutor(fake, progress=False, log=lambda _: None, lock_wait_s=1.0)
+    with directory_lock(store.run_lock(Run("transfer_cube", "act", 0))):  # ACT's run is being redone
+        meat = execute_plan(plan, tmp_path, only=["*/meat/*"], executor=executor)["transfer_cube/meat/seed_0"]
+    assert (meat.status, meat.failed_stage) == ("failed", "lock") and "act/seed_0/.lock" in meat.error
+    assert fake.calls == [] and not (store.run_dir(Run("transfer_cube", "meat", 0)) / "status.json").exists()
+    # Once ACT's run is free, MEAT's goes on to its first stage (which the fake CLIs do not model further).
+    meat = execute_plan(plan, tmp_path, only=["*/meat/*"], executor=executor)["transfer_cube/meat/seed_0"]
+    assert meat.failed_stage == "upcycle"
+
+
 def test_a_dataset_being_recorded_elsewhere_is_waited_for_and_not_recorded_again(
     tmp_path, plan_dict, fake_clis
 ):

@@ -25,9 +25,10 @@ import socket
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
+from lerobot_meat.experiments.commands import source_run
 from lerobot_meat.experiments.executors.base import ExecutorError, Job, record_dataset, run_job
 from lerobot_meat.experiments.stages import CommandRunner, subprocess_runner
 from lerobot_meat.experiments.store import DatasetStatus, RunStatus, now, read_run_status
@@ -155,14 +156,19 @@ def run_job_locked(
     lock_wait_s: float = LOCK_WAIT_S,
     log: Callable[[str], None] | None = None,
 ) -> RunStatus:
-    """`run_job` under the run directory's lock; a run another attempt finished meanwhile is
-    returned as it is."""
+    """`run_job` under the run directory's lock, and under the lock of the run whose checkpoint it starts
+    from (`start_from`), so that no process rewrites that checkpoint while it is read; a run another attempt
+    finished meanwhile is returned as it is."""
+    source = source_run(job.plan, job.run)
     try:
-        with directory_lock(job.store.run_lock(job.run), lock_wait_s, log) as fd:
+        with ExitStack() as held:
+            fd = held.enter_context(directory_lock(job.store.run_lock(job.run), lock_wait_s, log))
             previous = read_run_status(job.store, job.run)
             if previous is not None and previous.done:
                 previous.skipped = True
                 return previous
+            if source is not None:
+                held.enter_context(directory_lock(job.store.run_lock(source), lock_wait_s, log))
             return run_job(job, dataset, runner_factory(fd))
     except LockTimeoutError as error:
         # Not written: the status belongs to the process that holds the lock.
