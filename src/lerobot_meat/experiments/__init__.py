@@ -16,6 +16,7 @@ settings and models; every (task, model, seed) is a run with its own directory, 
 - `execute`: `execute_plan` picks the runs that still need work and hands them to an executor; `dry_run`.
 - `aggregate`: Table 1, Table 3 and bootstrap differences as typed records (`Results`).
 - `report`: `results.md` / `results.json` from those records.
+- `compare`: one model pair's differences across several plans' stores, by the number of tasks pooled.
 - `cli`: the `lerobot-meat-experiment` command (`python -m lerobot_meat.experiments`).
 """
 

@@ -10,6 +10,8 @@
     lerobot-meat-experiment validate --plan=PLAN    # check the plan, print its runs and models' flags
     lerobot-meat-experiment seeds --plan=PLAN       # seeds needed to resolve 5 / 10 pp, from its runs' spread
     lerobot-meat-experiment seeds --rates='{act: [0.24, 0.16, 0.10], meat: [0.34, 0.24, 0.22]}' --episodes=50
+    lerobot-meat-experiment compare --plans='[PLAN_A, PLAN_B]' [--output_dirs='[DIR_A, DIR_B]'] \\
+        [--model=meat] [--reference=dense_act] [--figure=sweep.png]   # one pair's differences by task count
 """
 
 from __future__ import annotations
@@ -104,6 +106,24 @@ class SeedsConfig(StoreConfig):
             raise ValueError(f"--episodes must be at least 1, got {self.episodes}")
         if not self.difference or any(d <= 0 for d in self.difference):
             raise ValueError(f"--difference must be a non-empty list of positive pp, got {self.difference}")
+
+
+@dataclass
+class CompareConfig:
+    plans: list[Path] = field(default_factory=list)  # the plans to compare, each with its own run store
+    output_dirs: list[Path] = field(default_factory=list)  # each plan's store, in order; default: its own
+    model: str = "meat"
+    reference: str | None = None  # default: the first plan's baseline
+    region: str = "all"  # the chunk region compared: near, middle, distal or all
+    figure: Path | None = None  # also draw both differences against the task count here (PNG)
+
+    def __post_init__(self) -> None:
+        if not self.plans:
+            raise ValueError("compare needs --plans='[PLAN, ...]' (one or more plan files)")
+        if self.output_dirs and len(self.output_dirs) != len(self.plans):
+            raise ValueError(
+                f"--output_dirs needs one store per plan ({len(self.plans)}), got {len(self.output_dirs)}"
+            )
 
 
 # --- the subcommands ----------------------------------------------------------------------------------------
@@ -253,6 +273,24 @@ def seeds(config: SeedsConfig) -> None:
           "resolve a true difference d at 95% (normal approximation).")  # fmt: skip
 
 
+def compare(config: CompareConfig) -> None:
+    from lerobot_meat.experiments.compare import compare_plans, comparison_markdown, plot_comparison
+
+    plans = [read_plan(PlanConfig(path)) for path in config.plans]
+    stores = config.output_dirs or [Path(plan.output_dir) for plan in plans]
+    reference = config.reference or plans[0].baseline
+    if not reference:
+        raise CommandError(f"--reference is needed: plan {plans[0].name} names no baseline")
+    try:
+        pairs = list(zip(plans, stores, strict=True))
+        compared = compare_plans(pairs, config.model, reference, config.region)
+    except ValueError as error:
+        raise CommandError(str(error)) from error
+    print(comparison_markdown(compared, config.model, reference, config.region))
+    if config.figure is not None:
+        print(f"written: {plot_comparison(compared, config.model, reference, config.region, config.figure)}")
+
+
 RUN = Command(
     prog=subcommand(PROG, "run"),
     config_class=RunConfig,
@@ -285,6 +323,13 @@ COMMAND = Subcommands(
             config_class=SeedsConfig,
             run=seeds,
             description="Seeds per model needed to resolve a final-stage difference, from measured spread.",
+            exit_status=DONE_OR_BAD,
+        ),
+        "compare": Command(
+            prog=subcommand(PROG, "compare"),
+            config_class=CompareConfig,
+            run=compare,
+            description="One model pair's differences across plans (a task-count sweep): a table, a figure.",
             exit_status=DONE_OR_BAD,
         ),
     },
