@@ -9,6 +9,7 @@ from lerobot_meat.experiments import execute_plan
 from lerobot_meat.experiments.executors import Executor, Job, LocalExecutor, record_dataset, run_job
 from lerobot_meat.experiments.plan import Run, parse_plan
 from lerobot_meat.experiments.store import DatasetStatus, RunStatus, RunStore, read_run_status
+from lerobot_meat.machine import describe_machine
 
 DONE = DatasetStatus("transfer_cube", "done")
 
@@ -20,6 +21,7 @@ def test_run_job_runs_every_stage_and_writes_the_status(tmp_path, plan_dict, fak
     assert status.done and status.attempts == 1 and status.skipped_stages == []
     assert set(status.durations_s) == {"train", "eval", "routing"}
     assert (status.policy_type, status.seed, status.eval_seed) == ("meat", 0, 1000)
+    assert status.machine == describe_machine()  # where the stages ran, kept with the run
     assert read_run_status(store, job.run) == status
     directory = store.run_dir(job.run)
     commands = json.loads((directory / "commands.json").read_text())
@@ -53,7 +55,8 @@ def test_record_dataset_once_then_skipped(tmp_path, plan_dict, fake_clis):
     plan, store, fake = parse_plan(plan_dict), RunStore(tmp_path), fake_clis()
     status = record_dataset(plan, store, "transfer_cube", fake)
     assert status.done and status.n_saved == 2 and not status.skipped
-    assert json.loads(store.dataset_status("transfer_cube").read_text())["status"] == "done"
+    written = json.loads(store.dataset_status("transfer_cube").read_text())
+    assert written["status"] == "done" and written["machine"]["cpu"] == describe_machine().cpu
     assert (store.dataset_logs("transfer_cube") / "command.txt").read_text().startswith(fake.calls[0][0])
     again = record_dataset(plan, store, "transfer_cube", fake)
     assert again.skipped and again.n_saved == 2 and len(fake.calls) == 1

@@ -13,6 +13,7 @@ from lerobot_meat.experiments.store import (
     write_json,
     write_run_status,
 )
+from lerobot_meat.machine import describe_machine
 
 RUN = Run("transfer_cube", "meat", 42)
 # A status.json as a finished run of the harness wrote it; such runs must still count as done.
@@ -54,6 +55,19 @@ def test_a_finished_run_is_read_back_as_done_and_rewritten_unchanged(tmp_path):
     assert status.done and status.durations_s["train"] == 812.3 and not status.skipped
     write_run_status(store, RUN, status)
     assert json.loads((store.run_dir(RUN) / "status.json").read_text()) == FINISHED
+
+
+def test_a_status_keeps_the_machine_it_ran_on(tmp_path):
+    store = RunStore(tmp_path)
+    store.run_dir(RUN).mkdir(parents=True)
+    machine = describe_machine()
+    write_run_status(store, RUN, RunStatus(run=RUN.id, status="done", machine=machine))
+    written = json.loads((store.run_dir(RUN) / "status.json").read_text())
+    assert written["machine"]["vector_flags"] == machine.vector_flags
+    assert read_run_status(store, RUN).machine == machine
+    dataset = {"task": "insertion", "status": "done", "machine": written["machine"]}
+    assert DatasetStatus.from_dict(dataset).machine == machine
+    assert "machine" not in RunStatus(run=RUN.id, status="done").to_dict()  # none known: nothing written
 
 
 def test_a_failed_status_keeps_where_and_why():

@@ -8,7 +8,6 @@ import platform
 import time
 from collections.abc import Iterator
 from dataclasses import replace
-from pathlib import Path
 
 import psutil
 import torch
@@ -19,14 +18,7 @@ from lerobot_meat.bench.models import check_models_importable
 from lerobot_meat.bench.policies import benchmark_policies
 from lerobot_meat.bench.records import BenchmarkRun, CudaEnvironment, Environment
 from lerobot_meat.bench.settings import BenchmarkSettings
-
-
-def _cpu_name() -> str:
-    with contextlib.suppress(OSError):
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    return platform.processor() or platform.machine()
+from lerobot_meat.machine import cpu_name
 
 
 def environment(settings: BenchmarkSettings) -> Environment:
@@ -48,7 +40,7 @@ def environment(settings: BenchmarkSettings) -> Environment:
         torch=torch.__version__,
         lerobot=getattr(lerobot, "__version__", "unknown"),
         platform=platform.platform(),
-        cpu=_cpu_name(),
+        cpu=cpu_name(),
         cpu_count=os.cpu_count(),
         torch_threads=torch.get_num_threads(),
         total_memory_gb=psutil.virtual_memory().total / 2**30,

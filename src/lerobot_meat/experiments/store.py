@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
 from lerobot_meat.experiments.plan import Run
+from lerobot_meat.machine import Machine
 
 CHECKPOINT = Path("train") / "checkpoints" / "last" / "pretrained_model"
 Record = TypeVar("Record", bound="_StatusRecord")
@@ -139,14 +140,17 @@ class _StatusRecord:
     @classmethod
     def from_dict(cls: type[Record], data: dict[str, Any]) -> Record:
         names = {f.name for f in fields(cls) if f.init}
-        return cls(**{key: value for key, value in data.items() if key in names})
+        values = {key: value for key, value in data.items() if key in names}
+        if isinstance(values.get("machine"), dict):
+            values["machine"] = Machine.from_dict(values["machine"])
+        return cls(**values)
 
 
 @dataclass
 class RunStatus(_StatusRecord):
     """`status.json` of one run. `done` runs are skipped by later invocations; `failed` ones say where."""
 
-    OPTIONAL: ClassVar[tuple[str, ...]] = ("failed_stage", "error")
+    OPTIONAL: ClassVar[tuple[str, ...]] = ("failed_stage", "error", "machine")
 
     run: str
     status: str  # "done" or "failed"
@@ -162,6 +166,8 @@ class RunStatus(_StatusRecord):
     skipped_stages: list[str] = field(default_factory=list)
     failed_stage: str | None = None
     error: str | None = None
+    # where the stages ran (`machine.describe_machine`); None in status files written before it was kept
+    machine: Machine | None = None
     # Not written: true when this invocation left the run as it was (finished, or failed and not retried).
     skipped: bool = field(default=False, compare=False)
 
@@ -170,7 +176,7 @@ class RunStatus(_StatusRecord):
 class DatasetStatus(_StatusRecord):
     """`data/<task>.status.json`: how the task's scripted dataset was recorded (or why it failed)."""
 
-    OPTIONAL: ClassVar[tuple[str, ...]] = ("error",)
+    OPTIONAL: ClassVar[tuple[str, ...]] = ("error", "machine")
 
     task: str
     status: str  # "done" or "failed"
@@ -183,6 +189,7 @@ class DatasetStatus(_StatusRecord):
     n_saved: int | None = None
     success_rate: float | None = None
     error: str | None = None
+    machine: Machine | None = None  # where it was recorded, as in `RunStatus`
     skipped: bool = field(default=False, compare=False)  # not written: the dataset existed
 
 

@@ -42,6 +42,7 @@ from lerobot_meat.experiments.store import (
     write_json,
     write_run_status,
 )
+from lerobot_meat.machine import describe_machine
 
 # What a failed stage may raise besides StageError: a missing or unreadable file, a malformed one.
 STAGE_FAILURES = (StageError, OSError, ValueError, KeyError)
@@ -101,10 +102,13 @@ def record_dataset(plan: Plan, store: RunStore, task: str, runner: CommandRunner
             main.command,
             started,
             duration_s=sum(d for d in durations if d is not None),
+            machine=describe_machine(),
             **dataset_summary(main.output),
         )
     except STAGE_FAILURES as error:
-        status = DatasetStatus(task, "failed", main.command, started, error=str(error))
+        status = DatasetStatus(
+            task, "failed", main.command, started, error=str(error), machine=describe_machine()
+        )
     status.finished_at = now()
     write_dataset_status(store, status)
     return status
@@ -134,6 +138,7 @@ def run_job(job: Job, dataset: DatasetStatus, runner: CommandRunner) -> RunStatu
         eval_seed=plan.eval.seed,
         started_at=now(),
         attempts=(previous.attempts if previous else 0) + 1,
+        machine=describe_machine(),
     )
     current = "dataset"
     try:
