@@ -1,5 +1,7 @@
 """What a run ran on: the CPU's vector instructions, read from /proc/cpuinfo, and the package versions."""
 
+from pathlib import Path
+
 import pytest
 
 from lerobot_meat.machine import Machine, cpu_name, cpu_vector_flags, describe_machine, package_versions
@@ -26,13 +28,16 @@ def test_without_cpuinfo_there_are_no_flags_and_still_a_name(tmp_path):
     assert cpu_name(tmp_path / "missing")
 
 
-def test_this_machine_is_described_with_its_kernel_variables(monkeypatch):
+def test_this_machine_is_described_with_its_variables_and_the_code_it_imports(monkeypatch):
+    import lerobot_meat
+
     monkeypatch.setenv("ATEN_CPU_CAPABILITY", "avx2")
     monkeypatch.delenv("MKL_CBWR", raising=False)
     machine = describe_machine()
-    assert machine.kernel_variables["ATEN_CPU_CAPABILITY"] == "avx2"
-    assert "MKL_CBWR" not in machine.kernel_variables
+    assert machine.variables["ATEN_CPU_CAPABILITY"] == "avx2"
+    assert "MKL_CBWR" not in machine.variables
+    assert machine.source == str(Path(lerobot_meat.__file__).parent)
     assert machine.packages["lerobot-policy-meat"] != "not installed"
     assert package_versions(("surely-not-a-distribution",)) == {"surely-not-a-distribution": "not installed"}
     assert Machine.from_dict({**machine.to_dict(), "added_later": 1}) == machine
-    assert Machine.from_dict({}).vector_flags == []
+    assert Machine.from_dict({}) == Machine()

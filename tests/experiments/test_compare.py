@@ -89,6 +89,8 @@ def test_compare_prints_the_table_and_draws_the_figure(two_plans, tmp_path, caps
         (["--model=dense_act"], "has no model ['dense_act']"),
         (["--region=tail"], "region must be one of"),
         (["--output_dirs=[a]"], "--output_dirs needs one store per plan (2)"),
+        (["--model=act", "--reference=act"], "model and reference are both 'act'"),
+        (["--model=act", "--reference=meat"], "does not compare act with meat"),
     ],
 )
 def test_bad_comparisons_are_refused_by_flag(two_plans, flags, refused, capsys):

@@ -1,5 +1,6 @@
 """The job-level units (`record_dataset`, `run_job`), the `Executor` interface and the local executor."""
 
+import dataclasses
 import json
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -8,8 +9,14 @@ from lerobot_meat.compat import tracking_off_flags
 from lerobot_meat.experiments import execute_plan
 from lerobot_meat.experiments.executors import Executor, Job, LocalExecutor, record_dataset, run_job
 from lerobot_meat.experiments.plan import Run, parse_plan
-from lerobot_meat.experiments.store import DatasetStatus, RunStatus, RunStore, read_run_status
-from lerobot_meat.machine import describe_machine
+from lerobot_meat.experiments.store import (
+    DatasetStatus,
+    RunStatus,
+    RunStore,
+    read_run_status,
+    write_run_status,
+)
+from lerobot_meat.machine import Machine, describe_machine
 
 DONE = DatasetStatus("transfer_cube", "done")
 
@@ -49,6 +56,13 @@ def test_run_job_counts_attempts_and_names_the_failed_stage(tmp_path, plan_dict,
     assert "CUDA error" in first.error
     second = run_job(job, DONE, fake_clis())
     assert second.done and second.attempts == 2 and second.skipped_stages == ["train", "eval"]
+    # the checkpoint is the first attempt's: so is the machine its status names
+    trained_on = Machine(host="the-first-machine", cpu="a CPU with AVX-512")
+    write_run_status(job.store, job.run, dataclasses.replace(first, machine=trained_on))
+    (job.store.run_dir(job.run) / "eval_info.json").unlink()
+    third = run_job(job, DONE, fake_clis())
+    assert third.done and "train" in third.skipped_stages and "eval" not in third.skipped_stages
+    assert third.machine == trained_on and read_run_status(job.store, job.run).machine == trained_on
 
 
 def test_record_dataset_once_then_skipped(tmp_path, plan_dict, fake_clis):

@@ -68,6 +68,8 @@ def test_a_status_keeps_the_machine_it_ran_on(tmp_path):
     dataset = {"task": "insertion", "status": "done", "machine": written["machine"]}
     assert DatasetStatus.from_dict(dataset).machine == machine
     assert "machine" not in RunStatus(run=RUN.id, status="done").to_dict()  # none known: nothing written
+    for unknown in (None, "AMD EPYC", []):
+        assert RunStatus.from_dict({**FINISHED, "machine": unknown}).machine is None
 
 
 def test_a_failed_status_keeps_where_and_why():

@@ -37,15 +37,25 @@ def compare_plans(
     """`model - reference` on every task of every (plan, run store), ordered by the number of tasks pooled.
 
     Raises:
-        ValueError: `region` is not a chunk region, or a plan lacks `model` or `reference`.
+        ValueError: `region` is not a chunk region, `model` is `reference`, or a plan lacks either model or
+            does not compare them.
     """
     if region not in REGIONS:
         raise ValueError(f"region must be one of {list(REGIONS)}, got {region!r}")
+    if model == reference:
+        raise ValueError(f"model and reference are both {model!r}: compare two models")
     compared = []
     for plan, store in plans:
         missing = [name for name in (model, reference) if name not in plan.models]
         if missing:
             raise ValueError(f"plan {plan.name} has no model {missing}: its models are {list(plan.models)}")
+        if (model, reference) not in plan.comparison_pairs():
+            # `aggregate` computes the plan's comparisons only (each model against the baseline, then its
+            # `comparisons`), and this reads what it computed
+            raise ValueError(
+                f"plan {plan.name} does not compare {model} with {reference}: its comparisons are "
+                f"{plan.comparison_pairs()} (add the pair to its `comparisons`)"
+            )
         results = aggregate_plan(plan, store, n_boot)
         for task in plan.tasks:
             found = results.tasks.get(task)

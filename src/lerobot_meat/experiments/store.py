@@ -141,8 +141,9 @@ class _StatusRecord:
     def from_dict(cls: type[Record], data: dict[str, Any]) -> Record:
         names = {f.name for f in fields(cls) if f.init}
         values = {key: value for key, value in data.items() if key in names}
-        if isinstance(values.get("machine"), dict):
-            values["machine"] = Machine.from_dict(values["machine"])
+        if "machine" in values:  # a record of its own; anything but an object reads as unknown
+            machine = values["machine"]
+            values["machine"] = Machine.from_dict(machine) if isinstance(machine, dict) else None
         return cls(**values)
 
 
@@ -166,7 +167,8 @@ class RunStatus(_StatusRecord):
     skipped_stages: list[str] = field(default_factory=list)
     failed_stage: str | None = None
     error: str | None = None
-    # where the stages ran (`machine.describe_machine`); None in status files written before it was kept
+    # where the run was trained (`machine.describe_machine`): this attempt's machine, or an earlier one's
+    # when this attempt found the training done; None where unknown (older status files)
     machine: Machine | None = None
     # Not written: true when this invocation left the run as it was (finished, or failed and not retried).
     skipped: bool = field(default=False, compare=False)

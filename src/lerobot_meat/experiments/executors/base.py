@@ -154,6 +154,8 @@ def run_job(job: Job, dataset: DatasetStatus, runner: CommandRunner) -> RunStatu
         status.status = "done"
     except STAGE_FAILURES as error:
         status.failed_stage, status.error = current, str(error)
+    if "train" in status.skipped_stages and previous is not None:
+        status.machine = previous.machine  # the checkpoint is an earlier attempt's, and so is its machine
     status.finished_at = now()
     write_run_status(store, run, status)
     return status
