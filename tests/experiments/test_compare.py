@@ -74,7 +74,7 @@ def test_compare_prints_the_table_and_draws_the_figure(two_plans, tmp_path, caps
     plans = ",".join(str(path) for _, _, path in two_plans)
     stores = ",".join(str(store) for _, store, _ in two_plans)
     figure = tmp_path / "sweep.png"
-    argv = ["compare", f"--plans=[{plans}]", f"--output_dirs=[{stores}]", f"--figure={figure}"]
+    argv = ["compare", f"--plans=[{plans}]", f"--stores=[{stores}]", f"--figure={figure}"]
     assert main(argv) == 0
     out = capsys.readouterr().out
     rows = [line for line in out.splitlines() if line.startswith("| 1 |") or line.startswith("| 2 |")]
@@ -88,7 +88,7 @@ def test_compare_prints_the_table_and_draws_the_figure(two_plans, tmp_path, caps
     [
         (["--model=dense_act"], "has no model ['dense_act']"),
         (["--region=tail"], "region must be one of"),
-        (["--output_dirs=[a]"], "--output_dirs needs one store per plan (2)"),
+        (["--stores=[a]"], "--stores needs one store per plan (2)"),
         (["--model=act", "--reference=act"], "model and reference are both 'act'"),
         (["--model=act", "--reference=meat"], "does not compare act with meat"),
     ],

@@ -10,7 +10,7 @@
     lerobot-meat-experiment validate --plan=PLAN    # check the plan, print its runs and models' flags
     lerobot-meat-experiment seeds --plan=PLAN       # seeds needed to resolve 5 / 10 pp, from its runs' spread
     lerobot-meat-experiment seeds --rates='{act: [0.24, 0.16, 0.10], meat: [0.34, 0.24, 0.22]}' --episodes=50
-    lerobot-meat-experiment compare --plans='[PLAN_A, PLAN_B]' [--output_dirs='[DIR_A, DIR_B]'] \\
+    lerobot-meat-experiment compare --plans='[PLAN_A, PLAN_B]' [--stores='[DIR_A, DIR_B]'] \\
         [--model=meat] [--reference=dense_act] [--figure=sweep.png]   # one pair's differences by task count
 """
 
@@ -111,7 +111,7 @@ class SeedsConfig(StoreConfig):
 @dataclass
 class CompareConfig:
     plans: list[Path] = field(default_factory=list)  # the plans to compare, each with its own run store
-    output_dirs: list[Path] = field(default_factory=list)  # each plan's store, in order; default: its own
+    stores: list[Path] = field(default_factory=list)  # each plan's store, in order; default: its own
     model: str = "meat"
     reference: str | None = None  # default: the first plan's baseline
     region: str = "all"  # the chunk region compared: near, middle, distal or all
@@ -120,10 +120,8 @@ class CompareConfig:
     def __post_init__(self) -> None:
         if not self.plans:
             raise ValueError("compare needs --plans='[PLAN, ...]' (one or more plan files)")
-        if self.output_dirs and len(self.output_dirs) != len(self.plans):
-            raise ValueError(
-                f"--output_dirs needs one store per plan ({len(self.plans)}), got {len(self.output_dirs)}"
-            )
+        if self.stores and len(self.stores) != len(self.plans):
+            raise ValueError(f"--stores needs one store per plan ({len(self.plans)}), got {len(self.stores)}")
 
 
 # --- the subcommands ----------------------------------------------------------------------------------------
@@ -277,7 +275,7 @@ def compare(config: CompareConfig) -> None:
     from lerobot_meat.experiments.compare import compare_plans, comparison_markdown, plot_comparison
 
     plans = [read_plan(PlanConfig(path)) for path in config.plans]
-    stores = config.output_dirs or [Path(plan.output_dir) for plan in plans]
+    stores = config.stores or [Path(plan.output_dir) for plan in plans]
     reference = config.reference or plans[0].baseline
     if not reference:
         raise CommandError(f"--reference is needed: plan {plans[0].name} names no baseline")
