@@ -5,9 +5,10 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
-# pytest-xdist workers; whole test files go to one worker, so a module's fixtures are built once.
+# pytest-xdist workers; whole test files go to one worker, so a module's fixtures are built once, in the order
+# tests/conftest.py gives them (the long ones first); the 20 slowest tests are listed at the end.
 PYTEST_WORKERS ?= 2
-PYTEST := HF_HUB_OFFLINE=1 $(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile
+PYTEST := HF_HUB_OFFLINE=1 $(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile --no-loadscope-reorder --durations=20
 
 .PHONY: test test-fast test-lerobot-latest package-check lint demo
 

@@ -270,7 +270,7 @@ if grep -i 'policy.meat' <<<"$check" | sed 's/^/    /'; then
     die "the plugin's declared dependencies are not met beside the LeRobot under test"
 fi
 echo "    (nothing missing)"
-PYTEST="python -m pytest -q -n ${PYTEST_WORKERS:-2} --dist loadfile ${PYTEST_ARGS:-}"
+PYTEST="python -m pytest -q -n ${PYTEST_WORKERS:-2} --dist loadfile --no-loadscope-reorder --durations=20 ${PYTEST_ARGS:-}"
 log "HF_HUB_OFFLINE=1 MUJOCO_GL=egl $PYTEST"
 set +e
 in_chroot sh -c "cd $WORK && HF_HUB_OFFLINE=1 MUJOCO_GL=egl exec $VENV/bin/$PYTEST"

@@ -345,17 +345,17 @@ def test_a_killed_driver_loses_nothing_and_a_rerun_finishes_the_plan(cluster, tm
 
 @pytest.mark.slow
 def test_the_tiny_plan_runs_in_parallel_through_the_real_clis(cluster, tmp_path, plan_dict, capsys):
-    plan_dict["seeds"] = [0, 1]
+    # One seed: ACT's and MEAT's runs side by side on the cluster's 2 CPUs (queueing is the fake CLIs' test).
     path, out = tmp_path / "plan.json", tmp_path / "out"
     path.write_text(json.dumps(plan_dict))
     out.mkdir()
     argv = ["run", f"--plan={path}", "--executor.type=ray", f"--output_dir={out}", "--progress=false"]
     assert main(argv) == 0
     printed = capsys.readouterr().out
-    assert "4 runs: 4 done (0 skipped" in printed and printed.count(": done in ") == 4
+    assert "2 runs: 2 done (0 skipped" in printed and printed.count(": done in ") == 2
 
     on_disk = statuses(out)
-    ids = {f"transfer_cube/{model}/seed_{seed}" for model in ("act", "meat") for seed in (0, 1)}
+    ids = {f"transfer_cube/{model}/seed_0" for model in ("act", "meat")}
     assert set(on_disk) == ids and all(status["status"] == "done" for status in on_disk.values()), on_disk
     for run in ids:  # where the local executor puts them
         directory = out / "runs" / run
@@ -366,6 +366,6 @@ def test_the_tiny_plan_runs_in_parallel_through_the_real_clis(cluster, tmp_path,
     assert any(later[0] < earlier[1] for earlier, later in itertools.pairwise(spans)), spans  # in parallel
 
     results = json.loads((out / "results.json").read_text())
-    assert results["tasks"]["transfer_cube"]["table1"]["meat"]["seeds"] == [0, 1]
+    assert results["tasks"]["transfer_cube"]["table1"]["meat"]["seeds"] == [0]
     assert "meat" in results["tasks"]["transfer_cube"]["table3"] and results["failed"] == []
     assert "Table 1" in (out / "results.md").read_text()
