@@ -1,6 +1,8 @@
 """Task groups: several MetaWorld tasks recorded into one dataset, trained on together and evaluated one by
 one, reported per task and pooled."""
 
+import json
+
 import pytest
 
 from lerobot_meat.experiments import aggregate_plan, execute_plan, parse_plan
@@ -78,20 +80,41 @@ def test_results_per_task_and_pooled(group_plan, tmp_path, fake_clis, quiet):
     statuses = execute_plan(plan, tmp_path, executor=quiet(fake_clis(rewards=[1.0, 0.0, 0.0, 1.0])))
     assert all(status.done for status in statuses.values()), statuses
     results = aggregate_plan(plan, tmp_path, n_boot=200)
-    assert list(results.tasks) == [*MEMBERS, "mt2"]
+    assert list(results.tasks) == ["mt2/metaworld_reach", "mt2/metaworld_push", "mt2"]
     for member in MEMBERS:
-        table = results.tasks[member].table1["meat"].table
+        table = results.tasks[f"mt2/{member}"].table1["meat"].table
         assert table.n_episodes == [4] and table.columns["Success"].mean == 50.0
     pooled = results.tasks["mt2"].table1["meat"].table
     assert pooled.n_episodes == [8] and pooled.columns["Success"].mean == 50.0
     assert results.stage_task("mt2") == "metaworld_reach"
     text = results_markdown(results, "tiny")
-    assert "## mt2: its tasks' episodes pooled" in text and "## metaworld_push" in text
+    assert "## mt2: its tasks' episodes pooled" in text and "## mt2/metaworld_push\n" in text
+
+
+def test_a_task_alone_and_the_same_task_in_a_group_are_reported_apart(group_plan, tmp_path, fake_clis, quiet):
+    """Push trained alone and push evaluated after training on the group are different runs' episodes."""
+    group_plan["tasks"] = ["metaworld_push", "mt2"]
+    plan = parse_plan(group_plan)
+    statuses = execute_plan(plan, tmp_path, executor=quiet(fake_clis(rewards=[1.0, 1.0, 1.0, 1.0])))
+    assert all(status.done for status in statuses.values()), statuses
+    run = next(run for run in plan.runs() if run.task == "mt2")
+    grouped = RunStore(tmp_path).run_dir(run)
+    info = json.loads((grouped / "eval.metaworld_push_info.json").read_text())
+    info["per_task"][0]["metrics"]["max_rewards"] = [0.0, 0.0, 0.0, 0.0]
+    (grouped / "eval.metaworld_push_info.json").write_text(json.dumps(info))
+
+    results = aggregate_plan(plan, tmp_path, n_boot=200)
+    assert list(results.tasks) == ["metaworld_push", "mt2/metaworld_reach", "mt2/metaworld_push", "mt2"]
+    success = {key: results.tasks[key].table1[run.model].table.columns["Success"].mean
+               for key in results.tasks}  # fmt: skip
+    assert success == {"metaworld_push": 100.0, "mt2/metaworld_reach": 100.0, "mt2/metaworld_push": 0.0,
+                       "mt2": 50.0}  # fmt: skip
+    assert results.pooled == ["mt2"] and results.stage_task("mt2/metaworld_push") == "metaworld_push"
+    text = results_markdown(results, "tiny")
+    assert "## metaworld_push\n" in text and "## mt2/metaworld_push\n" in text
 
 
 def test_seeds_needed_for_a_group_and_for_one_of_its_tasks(group_plan, tmp_path, fake_clis, quiet, capsys):
-    import json
-
     from lerobot_meat.experiments.cli import main
 
     group_plan["seeds"] = [0, 1]
@@ -99,10 +122,11 @@ def test_seeds_needed_for_a_group_and_for_one_of_its_tasks(group_plan, tmp_path,
     execute_plan(plan, tmp_path, executor=quiet(fake_clis(rewards=[1.0, 0.0, 0.0, 1.0])))
     plan_file = tmp_path / "plan.yaml"
     plan_file.write_text(json.dumps(group_plan))
-    for task, episodes in (("mt2", 8), ("metaworld_push", 4)):
+    for task, episodes in (("mt2", 8), ("mt2/metaworld_push", 4)):
         capsys.readouterr()
         assert main(["seeds", f"--plan={plan_file}", f"--output_dir={tmp_path}", f"--task={task}"]) == 0
         assert f"{episodes} episodes" in capsys.readouterr().out
-    assert (
-        main(["seeds", f"--plan={plan_file}", f"--output_dir={tmp_path}", "--task=metaworld_door_open"]) == 2
-    )
+    for task in ("metaworld_door_open", "metaworld_push"):  # not in the plan; the group's push is mt2/...
+        capsys.readouterr()
+        assert main(["seeds", f"--plan={plan_file}", f"--output_dir={tmp_path}", f"--task={task}"]) == 2
+        assert "'mt2/metaworld_push'" in capsys.readouterr().err

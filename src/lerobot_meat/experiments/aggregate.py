@@ -172,9 +172,10 @@ class Results:
     pending: list[str] = field(default_factory=list)  # ids of runs not executed yet
     plan: str = ""
     datasets: dict[str, DatasetStatus] = field(default_factory=dict)
-    # a results key that is not a registry task (a task group, its tasks' episodes pooled) -> the registry
-    # task whose stages it is counted by
+    # a results key that is not a registry task (a task group, its tasks' episodes pooled, or a group's
+    # member, `<group>/<member>`) -> the registry task whose stages it is counted by
     stage_tasks: dict[str, str] = field(default_factory=dict)
+    pooled: list[str] = field(default_factory=list)  # the keys of task groups
 
     def stage_task(self, key: str) -> str:
         return self.stage_tasks.get(key, key)
@@ -256,12 +257,14 @@ def aggregate_results(
     checkpoint_rewards: CheckpointRewards | None = None,
     final_step: int = 0,
     stage_tasks: Mapping[str, str] | None = None,
+    pooled: Sequence[str] = (),
 ) -> Results:
     """The tables from finished runs; a comparison is reported per task when both models have runs.
 
     With `success_summary`, Table 2 from each seed's final rewards (at training step `final_step`) and, for
     "checkpoints", its intermediate checkpoints' `checkpoint_rewards`. `stage_tasks` maps a key of
-    `max_rewards` that is not a registry task (a task group) to the task whose stages count its rewards.
+    `max_rewards` that is not a registry task (a task group or a group's member) to the task whose stages
+    count its rewards; `pooled` names the keys of task groups (their members' episodes pooled).
     """
     stage_tasks = dict(stage_tasks or {})
     # routing draws with matplotlib; imported here so that reading a plan does not load it.
@@ -304,7 +307,7 @@ def aggregate_results(
                 }
                 results.table2[model] = table2_row(rates, success_summary, [*steps, final_step])
         tasks[task] = results
-    return Results(tasks, list(failed), list(pending), stage_tasks=stage_tasks)
+    return Results(tasks, list(failed), list(pending), stage_tasks=stage_tasks, pooled=list(pooled))
 
 
 def _success(max_rewards: Sequence[float], stage: int) -> float:
@@ -327,8 +330,7 @@ class Collected:
 def collect(plan: Plan, store: RunStore) -> Collected:
     """Read every run's results; only runs whose status is done count."""
     # A group's tasks, then the group itself: its tasks' episodes pooled (their mean success).
-    keys = [key for task in plan.tasks for key in dict.fromkeys([*plan.members(task), task])]
-    data = Collected({key: {model: {} for model in plan.models} for key in keys}, {}, [], [])
+    data = Collected({key: {model: {} for model in plan.models} for key in plan.result_keys()}, {}, [], [])
     for run in plan.runs():
         status = read_run_status(store, run)
         if status is None:
@@ -348,7 +350,7 @@ def collect(plan: Plan, store: RunStore) -> Collected:
                 pooled = []
                 for member in members:
                     rewards = max_rewards_from_eval_info(directory / f"eval.{member}_info.json")
-                    data.max_rewards[member][run.model][run.seed] = rewards
+                    data.max_rewards[plan.member_key(run.task, member)][run.model][run.seed] = rewards
                     pooled += rewards
                 data.max_rewards[run.task][run.model][run.seed] = pooled
             for step in plan.eval_steps()[:-1]:
@@ -360,7 +362,7 @@ def collect(plan: Plan, store: RunStore) -> Collected:
                 data.routing.setdefault(run.task, {}).setdefault(run.model, {})[run.seed] = row
         except (OSError, ValueError, KeyError, IndexError) as error:
             # A "done" run with unreadable files is reported, not silently dropped or allowed to crash.
-            for key in {*members, run.task}:
+            for key in {*(plan.member_key(run.task, member) for member in members), run.task}:
                 data.max_rewards[key][run.model].pop(run.seed, None)
             data.failed.append(
                 replace(status, failed_stage="aggregate", error=f"unreadable results: {error}")
@@ -404,7 +406,8 @@ def aggregate_plan(
         success_summary=plan.success_summary,
         checkpoint_rewards=data.checkpoints,
         final_step=plan.train.steps,
-        stage_tasks={group: plan.task_spec(group).name for group in plan.task_groups if group in plan.tasks},
+        stage_tasks={key: plan.task_spec(key).name for key in plan.result_keys() if key not in TASKS},
+        pooled=[task for task in plan.tasks if task in plan.task_groups],
     )
     results.plan = plan.name
     missing: list[str] = []

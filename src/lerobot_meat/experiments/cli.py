@@ -93,7 +93,8 @@ class SeedsConfig(StoreConfig):
     rates: dict[str, list[float]] = field(default_factory=dict)
     # [model, reference] pairs to size; default: the plan's comparisons, with --rates each against the first
     compare: list[tuple[str, str]] = field(default_factory=list)
-    task: str | None = None  # the plan's task; default: its first
+    # one of the plan's results keys (a task, a group, <group>/<task>); default: its first task
+    task: str | None = None
     episodes: int | None = None  # evaluation episodes per seed; default: the plan's
     difference: list[float] = field(default_factory=lambda: [5.0, 10.0])  # true differences to resolve, pp
 
@@ -212,9 +213,9 @@ def plan_rates(config: SeedsConfig) -> tuple[dict[str, list[float]], int, list[t
 
     plan = read_plan(config)
     task = config.task or plan.tasks[0]
-    known = list(dict.fromkeys([*plan.tasks, *plan.evaluated_tasks()]))  # a task group's tasks too
+    known = plan.result_keys()  # a task group's tasks too, as <group>/<task>
     if task not in known:
-        raise CommandError(f"--task={task} is not one of the plan's tasks {known}")
+        raise CommandError(f"--task={task} is not one of the plan's results {known}")
     results = aggregate_plan(plan, config.output_dir).tasks[task]
     spec = plan.task_spec(task)
     final = next(c for c, stage in spec.table_columns.items() if stage == spec.max_stage)

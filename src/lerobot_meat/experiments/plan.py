@@ -183,10 +183,26 @@ class Plan:
         """Every registry task some run is evaluated on, in plan order."""
         return list(dict.fromkeys(member for task in self.tasks for member in self.members(task)))
 
+    def member_key(self, task: str, member: str) -> str:
+        """The results key of the episodes of plan task `task`'s runs evaluated on `member`: the task itself,
+        or `<group>/<member>` for a group's member, since the same registry task may also be a plan task of
+        its own, or a member of another group, whose runs trained on other data."""
+        return member if member == task else f"{task}/{member}"
+
+    def result_keys(self) -> list[str]:
+        """The keys of the plan's results, in order: each task's own; each group's members
+        (`<group>/<member>`), then the group itself (its members' episodes pooled)."""
+        return [
+            key
+            for task in self.tasks
+            for key in dict.fromkeys([*(self.member_key(task, m) for m in self.members(task)), task])
+        ]
+
     def task_spec(self, key: str):
-        """The registry task whose stages a results key uses: a task's own, a group's first member's (the
-        members of a group share their stages)."""
-        return TASKS[self.members(key)[0]]
+        """The registry task whose stages a results key uses: a task's own, a group member's, a group's first
+        member's (the members of a group share their stages)."""
+        group, _, member = key.partition("/")
+        return TASKS[member] if member else TASKS[self.members(group)[0]]
 
     def _check_task_flags(self) -> None:
         unknown = sorted(set(self.task_policy_flags) - set(self.tasks))

@@ -23,8 +23,9 @@ def _pm(mean: float | None, std: float | None, n: int, spec: str = "{:.1f}") -> 
 
 def _table1(task: str, results: Results) -> list[str]:
     columns = list(TASKS[results.stage_task(task)].table_columns)
-    pooled = results.stage_task(task) != task
-    title = f"{task}: its tasks' episodes pooled (the mean over its tasks)" if pooled else task
+    title = (
+        f"{task}: its tasks' episodes pooled (the mean over its tasks)" if task in results.pooled else task
+    )
     lines = [f"## {title}\n\n### Table 1: stage-wise success (%)\n"]
     lines.append("| model | " + " | ".join(columns) + " | seeds | episodes/seed |")
     lines.append("|---|" + "---|" * (len(columns) + 2))
