@@ -105,7 +105,8 @@ def comparison_markdown(compared: Sequence[ComparedTask], model: str, reference:
 def plot_comparison(
     compared: Sequence[ComparedTask], model: str, reference: str, region: str, path: Path
 ) -> Path:
-    """Both differences against the number of tasks, each with its 95% interval, zero marked."""
+    """Both differences against the number of tasks, each with its 95% interval and its seed counts
+    (`model` vs `reference`), zero marked."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -126,7 +127,11 @@ def plot_comparison(
             errors = [[m - lo for m, lo in zip(mid, low, strict=True)],
                       [hi - m for m, hi in zip(mid, high, strict=True)]]  # fmt: skip
             ax.errorbar(xs, mid, yerr=errors, fmt="o-", capsize=4)
+            for x, m, (_, d) in zip(xs, mid, points, strict=True):
+                ax.annotate(f"{d.n_seeds[0]} vs {d.n_seeds[1]} seeds", (x, m), textcoords="offset points",
+                            xytext=(6, 6), fontsize=7, color="dimgrey")  # fmt: skip
             ax.set_xticks(sorted(set(xs)))
+            ax.margins(x=0.15)  # room for the last point's seed counts
         ax.set_xlabel("tasks in the training data")
         ax.set_title(f"{model} - {reference}: {label}", fontsize=9)
     fig.tight_layout()
