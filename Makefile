@@ -22,9 +22,10 @@ lint: $(VENV)/.installed
 	$(BIN)/ruff check src tests examples benchmarks
 	$(BIN)/ruff format --check src tests examples benchmarks
 
-# Everything, the LeRobot CLI subprocess tests included (offline: no Hub, no ImageNet weights).
+# Everything, the LeRobot CLI subprocess tests included (offline: no Hub, no ImageNet weights), but for the
+# tests marked latest_line, which `make test-lerobot-latest` runs (pyproject.toml's markers say why).
 test: lint
-	$(PYTEST)
+	$(PYTEST) -m "not latest_line"
 
 # Without the slow subprocess / simulation tests.
 test-fast: $(VENV)/.installed

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The project's whole test suite (slow tests included) against the newest LeRobot line (0.7.x) on Python 3.13.
+# The project's test suite (slow tests included, but for those marked host_line) against the newest LeRobot
+# line (0.7.x) on Python 3.13.
 #
 # LeRobot 0.5+ needs Python >= 3.12; this Debian 12 machine has 3.11. So this script builds (once) a
 # Debian trixie chroot (Python 3.13) with a venv holding that LeRobot + the ALOHA simulation stack,
@@ -12,6 +13,8 @@
 #   DEBIAN_MIRROR         debootstrap's mirror (default: the first Debian archive in this machine's apt sources,
 #                         else debootstrap's own default)
 #   PYTEST_ARGS           extra pytest arguments (default none: the whole suite)
+#   PYTEST_MARKERS        pytest's -m expression (default "not host_line": pyproject.toml's markers say why;
+#                         set it empty for every test)
 #   PYTEST_WORKERS        pytest-xdist workers (default 2, as `make test`)
 #   PACKAGE_CHECK=0       skip .ci/package_check.sh after the suite (default: run it)
 #
@@ -270,7 +273,7 @@ if grep -i 'policy.meat' <<<"$check" | sed 's/^/    /'; then
     die "the plugin's declared dependencies are not met beside the LeRobot under test"
 fi
 echo "    (nothing missing)"
-PYTEST="python -m pytest -q -n ${PYTEST_WORKERS:-2} --dist loadfile --no-loadscope-reorder --durations=20 ${PYTEST_ARGS:-}"
+PYTEST="python -m pytest -q -n ${PYTEST_WORKERS:-2} --dist loadfile --no-loadscope-reorder --durations=20 -m '${PYTEST_MARKERS-not host_line}' ${PYTEST_ARGS:-}"
 log "HF_HUB_OFFLINE=1 MUJOCO_GL=egl $PYTEST"
 set +e
 in_chroot sh -c "cd $WORK && HF_HUB_OFFLINE=1 MUJOCO_GL=egl exec $VENV/bin/$PYTEST"

@@ -34,6 +34,7 @@ def test_the_scene_builds_places_the_rods_at_rest_and_renders_both_cameras():
     sim.close()
 
 
+@pytest.mark.host_line
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 3])
 def test_the_scripted_leader_puts_both_rods_in_the_cup(seed):

@@ -153,6 +153,7 @@ def test_lerobot_trains_on_two_tasks_and_evaluates_each(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.latest_line  # 0.4's env runs MetaWorld's 500 steps, two renders each
 def test_a_checkpoint_trained_on_the_corner2_image_runs_in_lerobots_own_metaworld_env(tmp_path):
     """Recorded with LeRobot's metaworld observation (the 480x480 corner2 image and the 4-d state, no
     environment state), a checkpoint is evaluated by `lerobot-eval --env.type=metaworld`, LeRobot's env and

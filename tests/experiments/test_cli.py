@@ -147,6 +147,7 @@ def test_tiny_plan_end_to_end_with_the_real_clis(tmp_path, plan_dict, capsys):
         assert (runs / model / "seed_0" / "train.stdout.log").stat().st_mtime_ns == logs[model]
 
 
+@pytest.mark.host_line
 @pytest.mark.slow
 def test_models_started_from_an_act_run_continue_it_or_upcycle_it_with_the_real_clis(tmp_path, plan_dict):
     plan_dict["models"] = {
@@ -186,6 +187,7 @@ def test_models_started_from_an_act_run_continue_it_or_upcycle_it_with_the_real_
         assert state["step"] == plan_dict["train"]["steps"]
 
 
+@pytest.mark.host_line
 @pytest.mark.slow  # records the dataset with the real recorder
 def test_a_run_whose_start_is_missing_fails_naming_it(tmp_path, plan_dict):
     plan_dict["models"] = {"act": {"type": "act"}, "meat_upcycled": {"type": "meat", "start_from": "act"}}

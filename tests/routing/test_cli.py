@@ -146,6 +146,7 @@ def assert_model_report(report_files, assert_png):
     return check
 
 
+@pytest.mark.host_line
 @pytest.mark.slow
 def test_cli_dataset_replay_with_a_comparison(checkpoints, tmp_path, assert_model_report, assert_png):
     dataset, meat, aux_free = checkpoints

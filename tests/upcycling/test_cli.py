@@ -109,6 +109,7 @@ def test_a_truncated_act_checkpoint_is_one_line_and_exit_code_2(act_checkpoint, 
     assert "\n" not in err and not (tmp_path / "meat").exists()
 
 
+@pytest.mark.host_line
 @pytest.mark.slow
 def test_lerobot_train_fine_tunes_the_upcycled_checkpoint(act_checkpoint, tmp_path):
     dataset, act_path = act_checkpoint

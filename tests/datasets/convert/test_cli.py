@@ -99,6 +99,7 @@ def test_help_lists_the_formats():
     assert result.returncode == 0 and "aloha-hdf5" in result.stdout and "lite6-hdf5" in result.stdout
 
 
+@pytest.mark.host_line
 @pytest.mark.slow
 def test_lerobot_train_trains_meat_on_a_converted_dataset(tmp_path, aloha_episode):
     source = tmp_path / "aloha"

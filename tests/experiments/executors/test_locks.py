@@ -36,6 +36,7 @@ def test_a_directory_lock_is_exclusive_and_held_by_the_commands_it_is_passed_to(
         pass  # free once the command is gone
 
 
+@pytest.mark.host_line
 @pytest.mark.slow  # the stand-in process imports the package: seconds on a loaded 2-core machine
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the parent-death signal is Linux's")
 def test_a_command_dies_with_the_process_that_started_it(tmp_path):

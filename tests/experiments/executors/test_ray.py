@@ -241,6 +241,7 @@ def test_runs_go_in_parallel_record_once_and_a_failure_stops_nothing(cluster, tm
     assert failed_runs[0] == failed_runs[1] == sorted(failed)
 
 
+@pytest.mark.host_line
 @pytest.mark.slow  # a new worker starts for the retry, importing the package
 def test_a_lost_worker_is_retried_by_ray_and_its_run_finishes(cluster, tmp_path, plan_dict):
     """The worker running a job is SIGKILLed mid-train (as the OOM killer or a lost node would): Ray runs the
@@ -308,6 +309,7 @@ def writers_alive(events: Path) -> list[int]:
     return [pid for pid in started if process_alive(pid)]
 
 
+@pytest.mark.host_line
 @pytest.mark.slow  # two driver processes, each importing the package and connecting to the cluster
 @pytest.mark.parametrize("kill", [signal.SIGKILL, signal.SIGINT], ids=["SIGKILL", "SIGINT"])
 def test_a_killed_driver_loses_nothing_and_a_rerun_finishes_the_plan(cluster, tmp_path, fake_plan, kill):
@@ -343,6 +345,7 @@ def test_a_killed_driver_loses_nothing_and_a_rerun_finishes_the_plan(cluster, tm
     assert "lerobot-meat-scripted" not in {event[2] for event in rerun_starts}  # the dataset was complete
 
 
+@pytest.mark.host_line
 @pytest.mark.slow
 def test_the_tiny_plan_runs_in_parallel_through_the_real_clis(cluster, tmp_path, plan_dict, capsys):
     # One seed: ACT's and MEAT's runs side by side on the cluster's 2 CPUs (queueing is the fake CLIs' test).

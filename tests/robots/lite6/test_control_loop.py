@@ -40,6 +40,7 @@ def test_the_flags_reach_the_loop_and_bad_ones_are_one_line(control_loop, monkey
     assert capsys.readouterr().err.startswith("benchmarks/lite6_control_loop.py: error: ")
 
 
+@pytest.mark.host_line
 @pytest.mark.slow
 def test_the_control_loop_timing_counts_every_tick(control_loop):
     timing = control_loop.measure(seconds=0.3, fps=20, image_size=(24, 32))
