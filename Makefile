@@ -35,7 +35,7 @@ test-fast: $(VENV)/.installed
 package-check: $(VENV)/.installed
 	bash .ci/package_check.sh $(BIN)/python
 
-# The whole suite again beside the newest LeRobot (0.7) on Python 3.13: a Debian 13 root filesystem built
+# The suite again (but for the tests marked host_line) beside the newest LeRobot (0.7) on Python 3.13: a Debian 13 root filesystem built
 # and cached by .ci/lerobot_latest.sh (needs root; see docs/compatibility.md).
 test-lerobot-latest:
 	bash .ci/lerobot_latest.sh "$(CURDIR)"

@@ -12,9 +12,9 @@
 #   LEROBOT_LATEST_REBUILD=1   rebuild the chroot even if it is complete
 #   DEBIAN_MIRROR         debootstrap's mirror (default: the first Debian archive in this machine's apt sources,
 #                         else debootstrap's own default)
-#   PYTEST_ARGS           extra pytest arguments (default none: the whole suite)
-#   PYTEST_MARKERS        pytest's -m expression (default "not host_line": pyproject.toml's markers say why;
-#                         set it empty for every test)
+#   PYTEST_ARGS           extra pytest arguments (default none); a -m in them replaces PYTEST_MARKERS'
+#   PYTEST_MARKERS        pytest's -m expression, no single quotes (default "not host_line": pyproject.toml's
+#                         markers say why; set it empty for every test)
 #   PYTEST_WORKERS        pytest-xdist workers (default 2, as `make test`)
 #   PACKAGE_CHECK=0       skip .ci/package_check.sh after the suite (default: run it)
 #

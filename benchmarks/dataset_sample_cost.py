@@ -18,11 +18,13 @@ import json
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import lerobot
-from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 
+from datasets import Dataset
 from lerobot_meat.command_line import Command, CommandError, DatasetConfig
 
 
@@ -38,7 +40,7 @@ class SampleCostConfig:
             raise ValueError("--chunk_size, --samples and --repeats must be >= 1")
 
 
-def _median_ms(call, indices: list[int], repeats: int) -> float:
+def _median_ms(call: Callable[[int], object], indices: list[int], repeats: int) -> float:
     passes = []
     for _ in range(repeats):
         start = time.perf_counter()
@@ -52,18 +54,24 @@ def measure(config: SampleCostConfig) -> None:
     if config.dataset.root is None:
         raise CommandError("--dataset.root is required: a recorded dataset to read")
     repo_id = config.dataset.resolved_repo_id()
-    probe = LeRobotDataset(repo_id, root=config.dataset.root)
-    fps, n_frames = probe.fps, probe.num_frames
-    chunk = [i / fps for i in range(config.chunk_size)]
+    meta = LeRobotDatasetMetadata(repo_id, root=config.dataset.root)
+    n_frames = meta.total_frames
+    if n_frames <= config.chunk_size:
+        raise CommandError(f"--dataset.root={config.dataset.root} has {n_frames} frames: it needs more than "
+                           f"--chunk_size={config.chunk_size}")  # fmt: skip
+    chunk = [i / meta.fps for i in range(config.chunk_size)]
     dataset = LeRobotDataset(repo_id, root=config.dataset.root, delta_timestamps={"action": chunk})
-    image_keys = [key for key, ft in dataset.meta.features.items() if ft["dtype"] == "image"]
+    image_keys = [key for key, feature in meta.features.items() if feature["dtype"] == "image"]
     step = max(1, (n_frames - config.chunk_size) // config.samples)
     indices = list(range(0, n_frames - config.chunk_size, step))[: config.samples]
-    dataset[indices[0]]  # warm-up: file handles, first decode
+    dataset[
+        indices[0]
+    ]  # warm-up (file handles, a first decode); 0.4.4 also loads hf_dataset here, so it comes first
     rows = dataset.hf_dataset
     without_images = rows.remove_columns(image_keys) if image_keys else rows
 
-    def chunk_rows(table):
+    def chunk_rows(table: Dataset) -> Callable[[int], object]:
+        # chunk_size rows from i, across an episode's end where dataset[i] pads: as many rows either way
         return lambda i: table[list(range(i, i + config.chunk_size))]["action"]
 
     result = {

@@ -102,6 +102,10 @@ def comparison_markdown(compared: Sequence[ComparedTask], model: str, reference:
     return "\n".join(lines) + "\n"
 
 
+def _seeds_label(n_seeds: Sequence[int]) -> str:
+    return f"{n_seeds[0]} vs {n_seeds[1]} seed" + ("" if tuple(n_seeds) == (1, 1) else "s")
+
+
 def plot_comparison(
     compared: Sequence[ComparedTask], model: str, reference: str, region: str, path: Path
 ) -> Path:
@@ -128,10 +132,11 @@ def plot_comparison(
                       [hi - m for m, hi in zip(mid, high, strict=True)]]  # fmt: skip
             ax.errorbar(xs, mid, yerr=errors, fmt="o-", capsize=4)
             for x, m, (_, d) in zip(xs, mid, points, strict=True):
-                ax.annotate(f"{d.n_seeds[0]} vs {d.n_seeds[1]} seeds", (x, m), textcoords="offset points",
-                            xytext=(6, 6), fontsize=7, color="dimgrey")  # fmt: skip
+                right = x == max(xs)  # the last point's label to its left, inside the axes
+                ax.annotate(_seeds_label(d.n_seeds), (x, m), textcoords="offset points",
+                            xytext=(-6 if right else 6, 6), ha="right" if right else "left", fontsize=7,
+                            color="dimgrey")  # fmt: skip
             ax.set_xticks(sorted(set(xs)))
-            ax.margins(x=0.15)  # room for the last point's seed counts
         ax.set_xlabel("tasks in the training data")
         ax.set_title(f"{model} - {reference}: {label}", fontsize=9)
     fig.tight_layout()
