@@ -23,8 +23,11 @@ CAMERAS = (
     "{side: {type: lite6_sim, width: 64, height: 48, fps: 20}, "
     "front: {type: lite6_sim, width: 64, height: 48, fps: 20}}"
 )
-# The scripted demonstration takes about 20.4 s; the stage detector has seen both rods put before that.
-DEMO_S = 21
+# The scripted demonstration takes about 20.4 s of simulated time; the stage detector has seen both rods put
+# before that. A loaded machine makes the follower's physics drop time (an observation more than 0.25 s after
+# the last), and the demonstrator slows with it: on a slow 2-core machine with the other test worker busy, 21 s
+# of recording reached only the first grasp. The episode has room for half of its time dropped.
+DEMO_S = 42
 
 
 def robot(log: Path, model: str, seconds: float | None) -> list[str]:
