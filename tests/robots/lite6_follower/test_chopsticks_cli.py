@@ -25,8 +25,8 @@ CAMERAS = (
 )
 # The scripted demonstration takes about 20.4 s of simulated time; the stage detector has seen both rods put
 # before that. A loaded machine makes the follower's physics drop time (an observation more than 0.25 s after
-# the last), and the demonstrator slows with it: on a slow 2-core machine with the other test worker busy, 21 s
-# of recording reached only the first grasp. The episode has room for half of its time dropped.
+# the last), and the demonstrator slows with it: on a slow 2-core machine with the other test worker busy,
+# 21 s of recording reached only the first grasp. The episode has room for half of its time dropped.
 DEMO_S = 42
 
 

@@ -166,8 +166,8 @@ def test_meat_trains_on_the_recording_and_drives_the_simulated_arm(trained_on_re
 
     repo_id = f"local/{DEPLOYMENT_PREFIX}lite6"
     # Sync inference runs the policy inside the tick: its first call (graph capture when compiled, about 6 s
-    # on a fast 2-core machine, over 9 s on a slow one with the other test worker busy) holds the loop, so those
-    # episodes get the time to show ticks after it.
+    # on a fast 2-core machine, over 9 s on a slow one with the other test worker busy) holds the loop, so
+    # those episodes get the time to show ticks after it.
     seconds = {"sync": 3, "sync_compiled": 30}.get(inference, 1.5)
     flags = record_flags(tmp_path / "eval", repo_id, 1, seconds)
     if inference == "remote":
