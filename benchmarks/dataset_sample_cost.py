@@ -64,9 +64,8 @@ def measure(config: SampleCostConfig) -> None:
     image_keys = [key for key, feature in meta.features.items() if feature["dtype"] == "image"]
     step = max(1, (n_frames - config.chunk_size) // config.samples)
     indices = list(range(0, n_frames - config.chunk_size, step))[: config.samples]
-    dataset[
-        indices[0]
-    ]  # warm-up (file handles, a first decode); 0.4.4 also loads hf_dataset here, so it comes first
+    # warm-up (file handles, a first decode); 0.4.4 also loads hf_dataset here, so it comes first
+    dataset[indices[0]]
     rows = dataset.hf_dataset
     without_images = rows.remove_columns(image_keys) if image_keys else rows
 
