@@ -6,7 +6,11 @@
 # Debian trixie chroot (Python 3.13) with a venv holding that LeRobot + the ALOHA simulation stack,
 # then copies the checkout under test into it and runs pytest there with that venv.
 #
-# Usage (as root):   .ci/lerobot_latest.sh [REPO_CHECKOUT]     (default: the repository this script is in)
+# Usage (as root):   .ci/lerobot_latest.sh [REPO_CHECKOUT] [-- COMMAND [ARG...]]
+#   REPO_CHECKOUT   default: the repository this script is in
+#   -- COMMAND      run COMMAND in the copy of the checkout, with the venv first on PATH, HF_HUB_OFFLINE=1 and
+#                   MUJOCO_GL=egl, instead of the suite and the package check (e.g. an experiment plan on the
+#                   newest LeRobot); exits with its status. Other environment variables: `-- env NAME=VALUE ...`
 # Environment:
 #   LEROBOT_LATEST_ROOT   the chroot (default /var/cache/lerobot-meat/trixie); must lie outside the checkout
 #   LEROBOT_LATEST_REBUILD=1   rebuild the chroot even if it is complete
@@ -17,6 +21,8 @@
 #                         markers say why; set it empty for every test)
 #   PYTEST_WORKERS        pytest-xdist workers (default 2, as `make test`)
 #   PACKAGE_CHECK=0       skip .ci/package_check.sh after the suite (default: run it)
+#   LEROBOT_LATEST_BIND   with a COMMAND: host directories (absolute, ':'-separated; made if missing) bound at the
+#                         same paths inside, for outputs that must outlive the copy (the next run replaces it)
 #
 # Re-running is safe: stale mounts under the root are unmounted first; a root without the completion
 # marker (an interrupted build) is removed and rebuilt from scratch; a complete one is reused and only
@@ -31,7 +37,16 @@ die() { log "ERROR: $*" >&2; exit 2; }
 [[ $(id -u) -eq 0 ]] || die "needs root (debootstrap, chroot, mount)"
 
 SCRIPT_REPO=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)
-REPO=$(cd "${1:-$SCRIPT_REPO}" && pwd -P)
+REPO_ARG=$SCRIPT_REPO
+if [[ $# -gt 0 && $1 != -- ]]; then REPO_ARG=$1; shift; fi
+COMMAND=()
+if [[ $# -gt 0 ]]; then
+    [[ $1 == -- ]] || die "after the checkout only '-- COMMAND [ARG...]' may follow, got '$1'"
+    shift
+    [[ $# -gt 0 ]] || die "'--' must be followed by the command to run"
+    COMMAND=("$@")
+fi
+REPO=$(cd "$REPO_ARG" && pwd -P)
 [[ -f $REPO/pyproject.toml ]] || die "$REPO has no pyproject.toml: not the plugin's checkout"
 ROOT=$(realpath -m "${LEROBOT_LATEST_ROOT:-/var/cache/lerobot-meat/trixie}")
 [[ $ROOT != / && $ROOT == /*/* ]] || die "refusing LEROBOT_LATEST_ROOT=$ROOT"
@@ -54,6 +69,16 @@ MARKER=$ROOT/.lerobot-meat-complete
 OWNED=$ROOT/.lerobot-meat-owned  # written before debootstrap: only a directory with it is ever removed
 VENV=/opt/lerobot-venv           # inside the chroot
 WORK=/work/lerobot_policy_meat   # inside the chroot: the copy of the checkout under test
+BINDS=()
+if [[ -n ${LEROBOT_LATEST_BIND:-} ]]; then
+    [[ ${#COMMAND[@]} -gt 0 ]] || die "LEROBOT_LATEST_BIND is for '-- COMMAND' only: the suite binds nothing"
+    IFS=: read -r -a BINDS <<<"$LEROBOT_LATEST_BIND"
+    for b in "${BINDS[@]}"; do
+        [[ $b == /?* && $b != *..* ]] || die "LEROBOT_LATEST_BIND: '$b' is not an absolute path without '..'"
+        case "$b/" in "$ROOT"/* | "$WORK"/*) die "LEROBOT_LATEST_BIND: '$b' lies inside the chroot or its copy of the checkout" ;; esac
+        case "$ROOT/" in "$b"/*) die "LEROBOT_LATEST_BIND: '$b' holds the chroot itself" ;; esac
+    done
+fi
 
 # ---- what the chroot holds (its hash is in the marker: changing any of this rebuilds the chroot) ------------
 APT_PACKAGES=(
@@ -273,6 +298,19 @@ if grep -i 'policy.meat' <<<"$check" | sed 's/^/    /'; then
     die "the plugin's declared dependencies are not met beside the LeRobot under test"
 fi
 echo "    (nothing missing)"
+if [[ ${#COMMAND[@]} -gt 0 ]]; then
+    for b in "${BINDS[@]}"; do  # bound after the copy's removal above, so that removal never reaches them
+        mkdir -p "$b"
+        bind "$b" "$b"
+    done
+    log "running in the chroot's copy: ${COMMAND[*]}${BINDS[0]:+ (bound: ${BINDS[*]})}"
+    set +e
+    in_chroot env HF_HUB_OFFLINE=1 MUJOCO_GL=egl sh -c 'cd "$1" && shift && exec "$@"' sh "$WORK" "${COMMAND[@]}"
+    rc=$?
+    set -e
+    log "the command exited $rc after $((SECONDS - t))s"
+    exit "$rc"
+fi
 PYTEST="python -m pytest -q -n ${PYTEST_WORKERS:-2} --dist loadfile --no-loadscope-reorder --durations=20 -m '${PYTEST_MARKERS-not host_line}' ${PYTEST_ARGS:-}"
 log "HF_HUB_OFFLINE=1 MUJOCO_GL=egl $PYTEST"
 set +e
