@@ -4,7 +4,7 @@
 #
 # LeRobot 0.5+ needs Python >= 3.12; this Debian 12 machine has 3.11. So this script builds (once) a
 # Debian trixie chroot (Python 3.13) with a venv holding that LeRobot + the ALOHA simulation stack,
-# then copies the checkout under test into it and runs pytest there with that venv.
+# then copies the checkout under test into it and runs pytest there with that venv (or, after `--`, a command).
 #
 # Usage (as root):   .ci/lerobot_latest.sh [REPO_CHECKOUT] [-- COMMAND [ARG...]]
 #   REPO_CHECKOUT   default: the repository this script is in
@@ -22,11 +22,12 @@
 #   PYTEST_WORKERS        pytest-xdist workers (default 2, as `make test`)
 #   PACKAGE_CHECK=0       skip .ci/package_check.sh after the suite (default: run it)
 #   LEROBOT_LATEST_BIND   with a COMMAND: host directories (absolute, ':'-separated; made if missing) bound at the
-#                         same paths inside, for outputs that must outlive the copy (the next run replaces it)
+#                         same paths inside, for outputs that must outlive the copy (the next run replaces it);
+#                         each one's place inside must be absent or an empty directory, reached through no symlink
 #
 # Re-running is safe: stale mounts under the root are unmounted first; a root without the completion
 # marker (an interrupted build) is removed and rebuilt from scratch; a complete one is reused and only
-# the test step runs. Exits with pytest's status, then the package check's.
+# the test step runs. Exits with pytest's status, then the package check's (or with the command's).
 set -euo pipefail
 { # one compound command: bash parses all of it first, so editing this file mid-run cannot break the run
 
@@ -38,7 +39,7 @@ die() { log "ERROR: $*" >&2; exit 2; }
 
 SCRIPT_REPO=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)
 REPO_ARG=$SCRIPT_REPO
-if [[ $# -gt 0 && $1 != -- ]]; then REPO_ARG=$1; shift; fi
+if [[ $# -gt 0 && $1 != -- ]]; then REPO_ARG=${1:-$SCRIPT_REPO}; shift; fi
 COMMAND=()
 if [[ $# -gt 0 ]]; then
     [[ $1 == -- ]] || die "after the checkout only '-- COMMAND [ARG...]' may follow, got '$1'"
@@ -72,11 +73,17 @@ WORK=/work/lerobot_policy_meat   # inside the chroot: the copy of the checkout u
 BINDS=()
 if [[ -n ${LEROBOT_LATEST_BIND:-} ]]; then
     [[ ${#COMMAND[@]} -gt 0 ]] || die "LEROBOT_LATEST_BIND is for '-- COMMAND' only: the suite binds nothing"
-    IFS=: read -r -a BINDS <<<"$LEROBOT_LATEST_BIND"
-    for b in "${BINDS[@]}"; do
-        [[ $b == /?* && $b != *..* ]] || die "LEROBOT_LATEST_BIND: '$b' is not an absolute path without '..'"
-        case "$b/" in "$ROOT"/* | "$WORK"/*) die "LEROBOT_LATEST_BIND: '$b' lies inside the chroot or its copy of the checkout" ;; esac
-        case "$ROOT/" in "$b"/*) die "LEROBOT_LATEST_BIND: '$b' holds the chroot itself" ;; esac
+    IFS=: read -r -a given <<<"$LEROBOT_LATEST_BIND"
+    for b in "${given[@]}"; do
+        [[ $b == /* && $b != *..* ]] ||
+            die "LEROBOT_LATEST_BIND: '$b' is not an absolute path without '..'"
+        b=$(realpath -m -- "$b")  # '//x/', '/x/.' and host symlinks resolved before the checks below
+        [[ $b != / ]] || die "LEROBOT_LATEST_BIND: '/' cannot be bound"
+        for inside in "$ROOT" "$WORK" "$VENV"; do
+            case "$b/" in "$inside"/*) die "LEROBOT_LATEST_BIND: '$b' lies inside $inside" ;; esac
+            case "$inside/" in "$b"/*) die "LEROBOT_LATEST_BIND: '$b' holds $inside" ;; esac
+        done
+        BINDS+=("$b")
     done
 fi
 
@@ -113,12 +120,14 @@ SPEC_HASH=$(printf '%s\n' 1 "${APT_PACKAGES[@]}" "$LEROBOT_SPEC" "${SIM_NO_DEPS[
     "${PLUGIN_DEPS[@]}" "${EXTRA_DEPS[@]}" | sha256sum | cut -c1-16)
 
 # ---- mounts --------------------------------------------------------------------------------------------------
-unmount_all() {  # everything mounted at or below $ROOT, deepest first
+mounts_under_root() {  # everything mounted at or below $ROOT, the latest mounted first
+    awk -v r="$ROOT" '$5 == r || index($5, r "/") == 1 { print $5 }' /proc/self/mountinfo | tac
+}
+unmount_all() {
     local m
-    awk -v r="$ROOT" '$5 == r || index($5, r "/") == 1 { print $5 }' /proc/self/mountinfo | sort -r |
-        while read -r m; do
-            umount "$m" 2>/dev/null || umount -l "$m" || log "WARNING: could not unmount $m"
-        done
+    mounts_under_root | while read -r m; do
+        umount "$m" 2>/dev/null || umount -l "$m" || log "WARNING: could not unmount $m"
+    done
 }
 bind() {  # bind <host path> <path inside the chroot>
     mkdir -p "$ROOT$2"
@@ -166,6 +175,9 @@ trap cleanup EXIT
 trap 'exit 130' INT
 trap 'exit 143' TERM
 unmount_all  # stale mounts of an interrupted run
+# What is still mounted would be removed below as if it were the chroot's own files (a bind of the same disk
+# passes `rm --one-file-system`): stop instead.
+[[ -z $(mounts_under_root) ]] || die "still mounted under $ROOT, not touching it: $(mounts_under_root | xargs)"
 
 log "repository under test: $REPO ($(git -C "$REPO" rev-parse --short HEAD 2>/dev/null || echo 'not git'))"
 log "chroot: $ROOT"
@@ -299,10 +311,18 @@ if grep -i 'policy.meat' <<<"$check" | sed 's/^/    /'; then
 fi
 echo "    (nothing missing)"
 if [[ ${#COMMAND[@]} -gt 0 ]]; then
+    dirty=$(git -C "$REPO" status --porcelain 2>/dev/null | wc -l)
+    [[ $dirty -eq 0 ]] || log "WARNING: the copy holds $dirty uncommitted change(s) of $REPO"
     for b in "${BINDS[@]}"; do  # bound after the copy's removal above, so that removal never reaches them
-        mkdir -p "$b"
+        # checked before mkdir: a symlink inside (trixie's /var/run -> /run) would make mkdir create host dirs
+        [[ $(realpath -m -- "$ROOT$b") == "$ROOT$b" ]] ||
+            die "LEROBOT_LATEST_BIND: $b inside the chroot is reached through a symlink"
+        mkdir -p "$b" "$ROOT$b"
+        [[ -z $(ls -A "$ROOT$b") ]] ||
+            die "LEROBOT_LATEST_BIND: $b inside the chroot is not empty: binding would hide it"
         bind "$b" "$b"
     done
+    t=$SECONDS
     log "running in the chroot's copy: ${COMMAND[*]}${BINDS[0]:+ (bound: ${BINDS[*]})}"
     set +e
     in_chroot env HF_HUB_OFFLINE=1 MUJOCO_GL=egl sh -c 'cd "$1" && shift && exec "$@"' sh "$WORK" "${COMMAND[@]}"
